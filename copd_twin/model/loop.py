@@ -1,0 +1,125 @@
+"""In-process closed loop: the four blocks composed with a fixed communication window.
+
+This is the composition the distributed twin runs, block for block and window for window:
+
+    for window k:  sensed  = sensor(k, gases_k)
+                   drive   = controller(k, sensed)
+                   act     = actuator(k, drive)
+                   gases_{k+1} = process(k, act)      # one window ahead (transport delay)
+
+so a lockstep run of the ROS nodes reproduces it sample for sample.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Callable
+
+import numpy as np
+
+from .actuator import Actuator
+from .controller import Controller
+from .params import Params
+from .process import Process
+from .scenario import Scenario
+from .sensor import Sensor
+
+
+def make_blocks(params: Params, scenario: Scenario) -> dict:
+    return {cls.name: cls(params, scenario) for cls in (Sensor, Controller, Actuator, Process)}
+
+
+@dataclasses.dataclass
+class Trace:
+    """Recorded series of a run: ``series[block][name]`` -> 1-D array over all steps."""
+    dt: float
+    t: np.ndarray
+    series: dict
+    units: dict
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        """``trace['process.P_sa']`` or an unambiguous bare name ``trace['P_sa']``."""
+        if "." in key:
+            block, name = key.split(".", 1)
+            return self.series[block][name]
+        hits = [s[key] for s in self.series.values() if key in s]
+        if len(hits) != 1:
+            raise KeyError(f"{key!r} is {'ambiguous' if hits else 'unknown'}")
+        return hits[0]
+
+    def window(self, t_from: float, t_to: float | None = None) -> "Trace":
+        """The part of the trace with t_from <= t < t_to."""
+        t_to = self.t[-1] + self.dt if t_to is None else t_to
+        sel = (self.t >= t_from - 1e-9) & (self.t < t_to - 1e-9)
+        return Trace(self.dt, self.t[sel],
+                     {b: {k: v[sel] for k, v in s.items()} for b, s in self.series.items()},
+                     self.units)
+
+
+class ClosedLoop:
+    """The four blocks and their states, advanced one window at a time."""
+
+    ORDER = ("sensor", "controller", "actuator", "process")
+
+    def __init__(self, params: Params | None = None, scenario: Scenario | None = None):
+        self.params = params or Params()
+        self.scenario = scenario or Scenario()
+        self.blocks = make_blocks(self.params, self.scenario)
+        self.states = {name: b.initial_state() for name, b in self.blocks.items()}
+        self.gases = self.blocks["process"].initial_output(self.states["process"])
+        self.k = 0
+
+    @property
+    def n(self) -> int:
+        return self.params.n_window
+
+    @property
+    def t(self) -> float:
+        return self.k * self.n * self.params.numerics.dt
+
+    def step(self) -> dict:
+        """Advance one window; return every block's loop outputs and monitors of it."""
+        b, s, k = self.blocks, self.states, self.k
+        out = {}
+        sensed, out["sensor"] = b["sensor"].advance(k, s["sensor"], self.gases)
+        drive, out["controller"] = b["controller"].advance(k, s["controller"], sensed)
+        act, out["actuator"] = b["actuator"].advance(k, s["actuator"], drive)
+        gases_next, out["process"] = b["process"].advance(k, s["process"], act)
+        signals = {"blood_gases": self.gases, "sensed_gases": sensed, "drive": drive,
+                   "actuation": act}
+        self.gases = gases_next
+        self.k += 1
+        return {"signals": signals, "monitors": out}
+
+    def run(self, duration: float | None = None, record: bool = True,
+            progress: Callable[[float], None] | None = None) -> Trace | None:
+        """Run for ``duration`` s (default: the scenario's) and return the trace."""
+        duration = self.scenario.duration if duration is None else duration
+        n_windows = int(round(duration / (self.n * self.params.numerics.dt)))
+        chunks = {}
+        for _ in range(n_windows):
+            res = self.step()
+            if record:
+                for name, blk in self.blocks.items():
+                    dest = chunks.setdefault(name, {})
+                    for j, m in enumerate(blk.monitor_names):
+                        dest.setdefault(m, []).append(res["monitors"][name][j])
+                for sig in res["signals"].values():
+                    for field, arr in sig.items():
+                        chunks.setdefault("signals", {}).setdefault(field, []).append(arr)
+            if progress:
+                progress(self.t)
+        if not record:
+            return None
+        dt = self.params.numerics.dt
+        series = {b: {k: np.concatenate(v) for k, v in s.items()} for b, s in chunks.items()}
+        t0 = (self.k - n_windows) * self.n * dt
+        t = t0 + np.arange(n_windows * self.n) * dt
+        units = {b.name: dict(b.monitors) for b in self.blocks.values()}
+        return Trace(dt, t, series, units)
+
+
+def simulate(params: Params | None = None, scenario: Scenario | None = None,
+             duration: float | None = None, **kw) -> Trace:
+    """Run the closed loop from t = 0 and return its trace."""
+    return ClosedLoop(params, scenario).run(duration, **kw)

@@ -1,0 +1,272 @@
+"""All model parameters: one typed tree, defaults = healthy adult at rest.
+
+Each group is a ``NamedTuple`` of floats so that the numba kernels receive it as is and read
+fields by name (``p.E_T``). Values, units and sources follow MODEL_SPEC §10; symbols follow the
+paper (glossary in :mod:`copd_twin.model.glossary`). Tables and the preset catalogue live in
+YAML under ``config/``; :mod:`copd_twin.model.config` loads, validates and saves them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import NamedTuple
+
+
+class Blood(NamedTuple):
+    """Dissociation curves and capillary chemistry (S.11-S.15; Ben-Tal 2006, Ellwein 2013)."""
+    K_O2: float = 0.2            # ml/ml, Ellwein O2 capacity
+    k_O2: float = 0.046          # 1/mmHg
+    K_CO2: float = 0.0065        # ml/ml/mmHg
+    k_CO2: float = 0.244         # ml/ml
+    sigma_O2: float = 1.4e-6     # mol/L/mmHg, O2 solubility
+    sigma_CO2: float = 3.3e-5    # mol/L/mmHg, CO2 solubility
+    T_h: float = 2.0e-3          # mol/L, total haemoglobin tetramer (paper prints 2e3)
+    K_T: float = 1.0e4           # L/mol, MWC tense-state affinity
+    K_R: float = 3.6e6           # L/mol, MWC relaxed-state affinity
+    L: float = 171.2e6           # 1, MWC allosteric constant
+    r2: float = 0.12             # 1/s, CO2 hydration rate
+    l2: float = 164.0e3          # L/mol/s, dehydration rate
+    delta: float = 10.0 ** 1.9   # 1, carbonic anhydrase acceleration
+    h: float = 10.0 ** -7.4      # mol/L, [H+] (pH fixed at 7.4)
+    molar_volume: float = 22.4   # L/mol, gas-side to blood-side conductance factor
+
+
+class Lungs(NamedTuple):
+    """Ventilation, alveolar gas and capillary (S.1-S.15)."""
+    P_m: float = 760.0           # mmHg, mouth (atmospheric) pressure
+    p_w: float = 47.0            # mmHg, water vapour pressure
+    R: float = 1.0               # mmHg s/L, airway resistance
+    alpha: float = 0.0           # 1/L, COPD small-airways law R (1 + alpha (6 - V_A))
+    E_T: float = 2.5             # mmHg/L, lung elastance
+    V_0: float = 0.0             # L, lung volume offset
+    V_D: float = 0.15            # L, anatomical dead space
+    D_O2: float = 3.5e-4         # L/s/mmHg, gas-side O2 diffusing capacity
+    D_CO2: float = 7.08e-3       # L/s/mmHg, gas-side CO2 diffusing capacity
+    V_cap: float = 0.07          # L, pulmonary capillary blood volume
+    f_CO2_m: float = 0.0         # 1, inspired CO2 fraction
+
+
+class Circulation(NamedTuple):
+    """Six-compartment circulation with four valves (S.16-S.19)."""
+    C_sa: float = 2.4            # ml/mmHg, systemic arterial compliance
+    C_sv: float = 5.95           # ml/mmHg, systemic venous compliance
+    C_pa: float = 4.52           # ml/mmHg, pulmonary arterial compliance
+    C_pv: float = 22.4           # ml/mmHg, pulmonary venous compliance
+    R_s: float = 1.08            # mmHg s/ml, systemic resistance
+    R_pa: float = 0.198          # mmHg s/ml, pulmonary vascular resistance (paper's "R_p")
+    R_v_open: float = 0.001      # mmHg s/ml, open-valve resistance (S.17)
+    R_v_closed: float = 20.0     # mmHg s/ml, closed-valve resistance (S.17)
+    valve_slope: float = 2.0     # 1/mmHg, exponent of the valve law (S.17)
+    V_lv_d: float = 150.0        # ml, left-ventricular dead volume [CHOICE]
+    V_rv_d: float = 30.0         # ml, right-ventricular dead volume [CHOICE]
+
+
+class Transport(NamedTuple):
+    """Tissue metabolism, transport delays and the brain compartment (S.20-S.23, spec §8)."""
+    V_del_a: float = 1100.0      # ml, lung-to-artery delay volume (about 16 s at rest)
+    V_del_v: float = 1500.0      # ml, tissue-to-lung venous delay volume
+    M_S_O2: float = 4.6667       # ml/s (STPD), body O2 consumption
+    M_S_CO2: float = 3.7333      # ml/s (STPD), body CO2 production
+    V_B_O2: float = 1000.0       # ml, brain O2 volume
+    V_B_CO2: float = 900.0       # ml, brain CO2 volume
+    M_B_O2: float = 0.875        # ml/s, brain O2 consumption
+    M_B_CO2: float = 0.7         # ml/s, brain CO2 production
+    q_min: float = 1.0           # ml/s, flow floor of the tissue balance (S.20-S.21)
+
+
+class CerebralFlow(NamedTuple):
+    """Milhorn cerebral blood flow relation (S.39, MODEL_SPEC §9 reading)."""
+    CBF_0: float = 750.0         # ml/min
+    W: float = 14.0              # 100 g, brain mass
+    h1: float = 3.23e-6
+    i1: float = -4.46e-4
+    j1: float = 2.25e-2
+    p1: float = -4.79e-1
+    q1: float = 4.37
+    r1: float = -43.0
+    f: float = 0.003             # ml/(100 g)/min/mmHg^s, hypoxic term (paper prints -0.003)
+    g: float = 98.0              # mmHg, hypoxic threshold
+    s: float = 2.3               # 1, hypoxic exponent
+    p_co2_min: float = 20.0      # mmHg, validity range of the polynomial
+    p_co2_max: float = 60.0      # mmHg
+    CBF_min: float = 100.0       # ml/min, floor (keeps H positive far outside the fit)
+
+
+class Sensor(NamedTuple):
+    """Chemoreceptor gains (S.24-S.26)."""
+    K_O2_s: float = 1.0
+    K_CO2_s: float = 1.0
+    K_HCO3_s: float = 1.0
+
+
+class Oscillator(NamedTuple):
+    """Reduced pre-Botzinger oscillator (S.27-S.34), Butera 1999 scaled."""
+    g_NaP: float = 133.33        # 1/s
+    g_L: float = 98.0            # 1/s
+    theta_mp: float = 0.367
+    sigma_mp: float = -0.033
+    theta_hp: float = 0.313
+    sigma_hp: float = 0.04
+    tau_hp: float = 10.0         # s
+    E_L: float = 0.212
+    b: float = 0.65              # tonic-drive reversal [CHOICE, bursting for g_t 5.5-22]
+
+
+class Ramp(NamedTuple):
+    """Inspiratory pattern generator (S.35-S.36)."""
+    I_l: float = 0.8             # 1/s, ramp slope factor [CHOICE]
+    eps: float = 1.0e-4          # 1/s, hold threshold on |dA/dt| [CHOICE]
+    Tr1: float = 0.35
+    Tr2: float = 0.35
+    Tr3: float = 0.3
+    Tr4: float = 0.001
+
+
+class Chemoreflex(NamedTuple):
+    """Map from sensed gases to (g_t, K_ctrl), MODEL_SPEC §7 [CHOICE]."""
+    p_co2_s0: float = 44.8       # mmHg, resting sensed CO2 (calibrated anchor)
+    p_o2_s0: float = 63.0        # mmHg, resting sensed O2 (calibrated anchor)
+    co2_span: float = 4.57       # mmHg, p_CO2,s0 - B_s (CO2 threshold distance)
+    o2_span: float = 39.6        # mmHg, p_O2,s0 - C_s (O2 asymptote distance)
+    n: float = 1.425             # 1, hypoxic exponent
+    F_max: float = 10.0          # 1, cap on ventilatory demand
+    RR0: float = 11.7            # 1/min, resting respiratory rate
+    V_T0: float = 0.4615         # L, resting tidal volume
+    beta: float = 0.3            # 1, rate share of the demand (RR ~ F^beta)
+    RR_min: float = 3.5          # 1/min
+    RR_max: float = 34.6         # 1/min
+    g_t_apnea: float = 4.0       # 1/s, tonic drive below the bursting window
+    tau_g: float = 2.0           # s, first-order smoothing of g_t and K_ctrl
+    open_loop: float = 0.0       # 1 = use g_t_fixed / K_ctrl_fixed, ignore the gases
+    g_t_fixed: float = 13.6      # 1/s
+    K_ctrl_fixed: float = 0.66   # 1
+
+
+class PlantTables(NamedTuple):
+    """Respiratory plant as seen by the chemoreflex map (MODEL_SPEC §6.1-§6.2 tables).
+
+    Breathing rate RR [1/min] as a function of the tonic drive g_t [1/s], and tidal volume
+    V_T = a(g_t) K_ctrl + c(g_t) [L]; measured with b = 0.65, I_l = 0.8 and healthy mechanics.
+    ``copd-twin calibrate-plant`` re-measures them with this model.
+    """
+    g_t: tuple = (6.0, 8.0, 10.0, 12.0, 13.6, 15.0, 17.0, 19.0, 21.0)
+    rr: tuple = (3.51, 5.64, 7.55, 9.65, 11.67, 13.83, 18.0, 24.5, 34.6)
+    vt_a: tuple = (0.469, 0.468, 0.465, 0.458, 0.448, 0.430, 0.382, 0.293, 0.176)
+    vt_c: tuple = (0.239, 0.231, 0.216, 0.193, 0.169, 0.144, 0.103, 0.061, 0.030)
+
+
+class HeartRate(NamedTuple):
+    """Heart-rate control H = CBF / (CBF_f H_c) (S.39-S.40)."""
+    CBF_f: float = 0.15          # 1, fraction of cardiac output to the brain
+    H_c: float = 70.0            # ml, nominal stroke volume (calibrated so H = 64 at rest)
+    H_min: float = 30.0          # beats/min
+    H_max: float = 200.0         # beats/min
+
+
+class Muscle(NamedTuple):
+    """Respiratory muscles (S.37-S.38, Ben-Tal & Smith 2008)."""
+    k1: float = 2.0              # 1/s
+    k2: float = 1.0              # m/s
+    k_p: float = 2.5             # mmHg/m
+    P_L0: float = 4.5            # mmHg
+
+
+class Heart(NamedTuple):
+    """Ventricular elastance (S.41, Heldt 2004 timing) and vasodilation (S.42)."""
+    E_D_l: float = 0.0135        # mmHg/ml, LV diastolic elastance
+    E_s_l: float = 0.849         # mmHg/ml, LV systolic elastance
+    E_D_r: float = 0.0667        # mmHg/ml, RV diastolic elastance
+    E_s_r: float = 3.38          # mmHg/ml, RV systolic elastance
+    T_M_f: float = 0.35          # 1, contraction fraction of the period
+    T_R_f: float = 0.35          # 1, relaxation fraction of the period
+    beat_latch: float = 1.0      # 1 = heart rate updated once per beat, 0 = continuously
+    H_tau: float = 120.0         # beats/min, vasodilation threshold
+    w_tau: float = 2.3           # beats/min, vasodilation transition width
+    tau_max: float = 2.3         # 1, maximal vasodilation factor
+
+
+class Initial(NamedTuple):
+    """Initial conditions (MODEL_SPEC §11; gases at the 'faster start' values)."""
+    f_O2_al: float = 0.14
+    f_CO2_al: float = 0.05
+    p_O2_Sa: float = 95.0        # mmHg
+    p_CO2_Sa: float = 40.0       # mmHg
+    p_O2_cap: float = 100.0      # mmHg
+    p_CO2_cap: float = 40.0      # mmHg
+    A: float = 0.34
+    h_p: float = 0.33
+    P_sa: float = 79.5           # mmHg
+    P_sv: float = 6.6            # mmHg
+    P_pa: float = 20.0           # mmHg
+    P_pv: float = 3.3            # mmHg
+    V_lv: float = 312.0          # ml
+    V_rv: float = 100.0          # ml
+    q_init: float = 69.0         # ml/s, flow assumed for the initial delay histories
+
+
+class Numerics(NamedTuple):
+    """Time grid of every block: integration step and communication window."""
+    dt: float = 1.0e-3           # s, block step = sample period of every exchanged signal
+    window: float = 1.0          # s, communication window (one message per block per window)
+    cv_substeps: float = 1.0     # circulation sub-steps per block step
+    history: float = 120.0       # s, length of the transport-delay ring buffers
+
+
+@dataclasses.dataclass(frozen=True)
+class Params:
+    """The whole parameter tree. ``Params()`` is the healthy adult at rest."""
+    blood: Blood = Blood()
+    lungs: Lungs = Lungs()
+    circulation: Circulation = Circulation()
+    transport: Transport = Transport()
+    cerebral_flow: CerebralFlow = CerebralFlow()
+    sensor: Sensor = Sensor()
+    oscillator: Oscillator = Oscillator()
+    ramp: Ramp = Ramp()
+    chemoreflex: Chemoreflex = Chemoreflex()
+    plant_tables: PlantTables = PlantTables()
+    heart_rate: HeartRate = HeartRate()
+    muscle: Muscle = Muscle()
+    heart: Heart = Heart()
+    initial: Initial = Initial()
+    numerics: Numerics = Numerics()
+
+    def replace(self, **groups: dict) -> "Params":
+        """Copy with some fields changed: ``p.replace(lungs={'alpha': 0.205})``."""
+        new = {}
+        for group, values in groups.items():
+            current = getattr(self, group)
+            new[group] = current._replace(**values)
+        return dataclasses.replace(self, **new)
+
+    def to_dict(self) -> dict:
+        return {f.name: dict(getattr(self, f.name)._asdict()) for f in dataclasses.fields(self)}
+
+    @property
+    def n_window(self) -> int:
+        """Block steps per communication window."""
+        return int(round(self.numerics.window / self.numerics.dt))
+
+
+GROUPS = {f.name: f.default.__class__ for f in dataclasses.fields(Params)}
+
+# Admissible ranges, checked on load. Fields not listed must be finite; fractions in [0, 1].
+_POSITIVE = (0.0, math.inf)
+BOUNDS = {
+    "lungs": {"R": _POSITIVE, "E_T": _POSITIVE, "V_D": _POSITIVE, "D_O2": _POSITIVE,
+              "D_CO2": _POSITIVE, "V_cap": _POSITIVE, "alpha": _POSITIVE, "P_m": _POSITIVE,
+              "p_w": _POSITIVE, "f_CO2_m": (0.0, 1.0), "V_0": (-5.0, 5.0)},
+    "circulation": {k: _POSITIVE for k in Circulation._fields},
+    "transport": {k: _POSITIVE for k in Transport._fields},
+    "sensor": {k: _POSITIVE for k in Sensor._fields},
+    "heart_rate": {k: _POSITIVE for k in HeartRate._fields},
+    "muscle": {k: _POSITIVE for k in Muscle._fields},
+    "heart": {"E_D_l": _POSITIVE, "E_s_l": _POSITIVE, "E_D_r": _POSITIVE, "E_s_r": _POSITIVE,
+              "T_M_f": (0.0, 1.0), "T_R_f": (0.0, 1.0), "beat_latch": (0.0, 1.0),
+              "w_tau": _POSITIVE, "tau_max": (1.0, 10.0)},
+    "initial": {"f_O2_al": (0.0, 1.0), "f_CO2_al": (0.0, 1.0)},
+    "chemoreflex": {"open_loop": (0.0, 1.0), "F_max": _POSITIVE, "tau_g": _POSITIVE},
+    "numerics": {"dt": (1.0e-5, 0.01), "window": (1.0e-3, 10.0), "cv_substeps": (1.0, 100.0),
+                 "history": (30.0, 3600.0)},
+}

@@ -1,0 +1,148 @@
+"""Blood transport: tissue exchange, state-dependent delays and the brain (S.20-S.23, spec §8).
+
+Systemic flow is integrated into a cumulative volume Q(t) = integral of q_sa [ml]. A ring buffer
+records, every step, (t, Q, LV outflow contents, tissue outflow contents); a delayed signal is
+read where Q equals Q(t) - V_del (S.23: the delay is the time the last V_del ml took to pass),
+by binary search and linear interpolation.
+
+Ring columns (RING_COLUMNS): t [s], Q [ml], c_O2, c_CO2 [ml/ml], z [mol/L] of the LV outflow,
+then the same three of the tissue outflow.
+"""
+
+import math
+
+import numpy as np
+
+from .gas_laws import (cerebral_blood_flow, co2_content, co2_pressure, hco3_equilibrium,
+                       o2_content, o2_pressure)
+from .jit import kernel
+
+RING_COLUMNS = ("t", "Q", "c_O2_lv", "c_CO2_lv", "z_lv", "c_O2_tis", "c_CO2_tis", "z_tis")
+COL_LV = 2
+COL_TISSUE = 5
+# Columns of the per-window arterial look-ahead: contents after the arterial delay, and the delay.
+AHEAD_COLUMNS = ("c_O2_Sa", "c_CO2_Sa", "z_Sa", "delay")
+
+
+def new_ring(n_rows: int) -> tuple[np.ndarray, np.ndarray]:
+    """An empty ring (n_rows x 8) and its meta [head index, count]."""
+    return np.zeros((n_rows, len(RING_COLUMNS))), np.zeros(2, dtype=np.int64)
+
+
+@kernel
+def ring_push(ring, meta, t, Q, c_lv0, c_lv1, c_lv2, c_t0, c_t1, c_t2):
+    """Append one row, overwriting the oldest when full."""
+    n = ring.shape[0]
+    head = (meta[0] + 1) % n
+    row = ring[head]
+    row[0], row[1] = t, Q
+    row[2], row[3], row[4] = c_lv0, c_lv1, c_lv2
+    row[5], row[6], row[7] = c_t0, c_t1, c_t2
+    meta[0] = head
+    meta[1] = min(meta[1] + 1, n)
+
+
+@kernel
+def ring_lookup(ring, meta, Q_target, col, out):
+    """Values where Q = Q_target: out[0:3] = columns col..col+2, out[3] = time [s].
+
+    Returns 0 when Q_target lies inside the history, -1 (oldest row used) when it is older than
+    the history, +1 (newest row used) when it is newer than the last row.
+    """
+    n = ring.shape[0]
+    count = meta[1]
+    first = meta[0] - count + 1
+    lo_q = ring[first % n, 1]
+    hi_q = ring[meta[0], 1]
+    if Q_target <= lo_q or Q_target >= hi_q:
+        r = ring[first % n] if Q_target <= lo_q else ring[meta[0]]
+        for k in range(3):
+            out[k] = r[col + k]
+        out[3] = r[0]
+        return -1 if Q_target <= lo_q else 1
+    lo, hi = 0, count - 1            # invariant: Q[lo] <= Q_target < Q[hi]
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        if ring[(first + mid) % n, 1] <= Q_target:
+            lo = mid
+        else:
+            hi = mid
+    a = ring[(first + lo) % n]
+    b = ring[(first + hi) % n]
+    w = (Q_target - a[1]) / (b[1] - a[1]) if b[1] > a[1] else 0.0
+    for k in range(3):
+        out[k] = a[col + k] + w * (b[col + k] - a[col + k])
+    out[3] = a[0] + w * (b[0] - a[0])
+    return 0
+
+
+@kernel
+def tissue_outflow(c_O2_Sa, c_CO2_Sa, q_sa, met, tp, bp):
+    """Systemic tissue outflow contents (S.20-S.21) at flow q_sa [ml/s], metabolism scale met.
+
+    Tissue carbonic anhydrase re-equilibrates bicarbonate with the venous p_CO2 [CHOICE].
+    """
+    q = max(q_sa, tp.q_min)
+    c_CO2 = c_CO2_Sa + tp.M_S_CO2 * met / q
+    c_O2 = max(c_O2_Sa - tp.M_S_O2 * met / q, 0.0)
+    return c_O2, c_CO2, hco3_equilibrium(co2_pressure(c_CO2, bp), bp)
+
+
+@kernel
+def arterial_lookahead(ring, meta, t_start, Q_start, q_bar, dt, n, V_del_a, ahead, work):
+    """Fill ``ahead`` (n x 4) with the arterial contents and delay of the window at t_start.
+
+    The flow inside that window is not known yet; the cumulative volume is extrapolated with the
+    mean flow q_bar of the window before [CHOICE]. With the delay (~16 s) far longer than a window
+    (~1 s) this shifts the lookup point by a fraction of a beat. Returns the number of samples
+    that fell outside the history (clamped; 0 in a healthy run).
+    """
+    clamped = 0
+    for j in range(n):
+        s = (j + 0.5) * dt
+        flag = ring_lookup(ring, meta, Q_start + q_bar * s - V_del_a, COL_LV, work)
+        if flag != 0:
+            clamped += 1
+        ahead[j, 0], ahead[j, 1], ahead[j, 2] = work[0], work[1], work[2]
+        ahead[j, 3] = t_start + s - work[3]
+    return clamped
+
+
+@kernel
+def brain_step(c_B, c_Sa, M, q_B, V, h):
+    """Exact update over h [s] of V dc/dt = M + q_B (c_Sa - c) (spec §8), all held."""
+    c_eq = c_Sa + M / q_B
+    return c_eq + (c_B - c_eq) * math.exp(-q_B * h / V)
+
+
+@kernel
+def brain_window(x_brain, ahead, dt, n, tp, bp, fp, gases):
+    """Advance the brain over one window fed by ``ahead``; fill the sensor signals ``gases``.
+
+    gases rows: p_O2_Sa, p_CO2_Sa, z_Sa, p_O2_B, p_CO2_B, z_B [mmHg, mol/L], arterial delay [s];
+    brain values at each step's midpoint. ``x_brain`` = [c_O2_B, c_CO2_B], updated in place.
+    """
+    for j in range(n):
+        c_O2_Sa, c_CO2_Sa = ahead[j, 0], ahead[j, 1]
+        p_O2_Sa = o2_pressure(c_O2_Sa, bp)
+        p_CO2_Sa = co2_pressure(c_CO2_Sa, bp)
+        q_B = cerebral_blood_flow(p_CO2_Sa, p_O2_Sa, fp) / 60.0   # ml/min -> ml/s
+        half_O2 = brain_step(x_brain[0], c_O2_Sa, -tp.M_B_O2, q_B, tp.V_B_O2, 0.5 * dt)
+        half_CO2 = brain_step(x_brain[1], c_CO2_Sa, tp.M_B_CO2, q_B, tp.V_B_CO2, 0.5 * dt)
+        x_brain[0] = brain_step(x_brain[0], c_O2_Sa, -tp.M_B_O2, q_B, tp.V_B_O2, dt)
+        x_brain[1] = brain_step(x_brain[1], c_CO2_Sa, tp.M_B_CO2, q_B, tp.V_B_CO2, dt)
+        p_CO2_B = co2_pressure(half_CO2, bp)
+        gases[0, j] = p_O2_Sa
+        gases[1, j] = p_CO2_Sa
+        gases[2, j] = ahead[j, 2]
+        gases[3, j] = o2_pressure(max(half_O2, 0.0), bp)
+        gases[4, j] = p_CO2_B
+        gases[5, j] = hco3_equilibrium(p_CO2_B, bp)
+        gases[6, j] = ahead[j, 3]
+
+
+def initial_contents(ini, bp):
+    """Initial blood contents (MODEL_SPEC §11): LV/arterial from the initial arterial gases."""
+    c_O2 = o2_content(ini.p_O2_Sa, bp)
+    c_CO2 = co2_content(ini.p_CO2_Sa, bp)
+    return c_O2, c_CO2, hco3_equilibrium(ini.p_CO2_Sa, bp)
