@@ -1,0 +1,143 @@
+"""Load, validate and save parameters and scenarios as YAML (files under ``config/``).
+
+A parameter file holds group -> field -> value overrides on top of the healthy defaults, and
+may name a base preset: ``preset: emphysema``. Presets are listed in ``config/presets.yaml``.
+Anything wrong (unknown group or key, a value that is not a finite number, out of its range)
+raises :class:`ConfigError` with one line naming the file, the key and the allowed range.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from pathlib import Path
+
+import yaml
+
+from .params import BOUNDS, GROUPS, Params
+from .scenario import Scenario
+
+
+class ConfigError(ValueError):
+    """A configuration that cannot be used; the message names file, key and allowed values."""
+
+
+def config_dir() -> Path:
+    """The ``config/`` folder: in the source tree, or installed under share/copd_twin."""
+    here = Path(__file__).resolve().parents[2] / "config"
+    if here.is_dir():
+        return here
+    installed = Path(sys.prefix) / "share" / "copd_twin" / "config"
+    if installed.is_dir():
+        return installed
+    raise ConfigError(f"no config folder found (looked in {here} and {installed})")
+
+
+def _read_yaml(path: Path) -> dict:
+    try:
+        with open(path) as f:
+            data = yaml.safe_load(f)
+    except OSError as e:
+        raise ConfigError(f"{path}: cannot read ({e.strerror})") from None
+    except yaml.YAMLError as e:
+        raise ConfigError(f"{path}: invalid YAML ({str(e).splitlines()[0]})") from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a mapping at the top level")
+    return data
+
+
+def presets() -> dict:
+    """Preset name -> overrides, from config/presets.yaml."""
+    return _read_yaml(config_dir() / "presets.yaml")
+
+
+def _number(value, where: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(f"{where}: expected a number, got {value!r}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ConfigError(f"{where}: must be finite, got {value!r}")
+    return v
+
+
+def apply_overrides(params: Params, overrides: dict, source: str = "overrides") -> Params:
+    """Validated copy of ``params`` with {group: {field: value}} applied."""
+    changes = {}
+    for group, fields in overrides.items():
+        if group not in GROUPS:
+            raise ConfigError(f"{source}: unknown group '{group}' (known: {', '.join(GROUPS)})")
+        if not isinstance(fields, dict):
+            raise ConfigError(f"{source}: '{group}' must map field names to values")
+        cls = GROUPS[group]
+        for key, value in fields.items():
+            where = f"{source}: {group}.{key}"
+            if key not in cls._fields:
+                raise ConfigError(f"{where} is not a parameter (known in {group}: "
+                                  f"{', '.join(cls._fields)})")
+            default = getattr(cls(), key)
+            if isinstance(default, tuple):
+                if not isinstance(value, (list, tuple)) or len(value) != len(default):
+                    raise ConfigError(f"{where}: expected a list of {len(default)} numbers")
+                value = tuple(_number(v, where) for v in value)
+            else:
+                value = _number(value, where)
+                lo, hi = BOUNDS.get(group, {}).get(key, (-math.inf, math.inf))
+                if not lo <= value <= hi:
+                    raise ConfigError(f"{where} = {value:g} is outside the allowed range "
+                                      f"[{lo:g}, {hi:g}]")
+            changes.setdefault(group, {})[key] = value
+    return params.replace(**changes)
+
+
+def preset_params(name: str) -> Params:
+    table = presets()
+    if name not in table:
+        raise ConfigError(f"unknown preset '{name}' (valid: {', '.join(sorted(table))})")
+    return apply_overrides(Params(), table[name] or {}, f"preset {name}")
+
+
+def load_params(spec: str | None = None) -> Params:
+    """Params from a preset name, a YAML file path, or None (healthy)."""
+    if spec is None or spec == "":
+        return Params()
+    path = Path(spec)
+    if path.suffix in (".yaml", ".yml") or path.exists():
+        data = _read_yaml(path)
+        base = data.pop("preset", "healthy")
+        if not isinstance(base, str):
+            raise ConfigError(f"{path}: preset must be a preset name")
+        return apply_overrides(preset_params(base), data, str(path))
+    return preset_params(spec)
+
+
+def save_params(params: Params, path: str | Path) -> None:
+    """Write every parameter (a complete, loadable file)."""
+    data = {g: {k: (list(v) if isinstance(v, tuple) else v) for k, v in fields.items()}
+            for g, fields in params.to_dict().items()}
+    with open(path, "w") as f:
+        yaml.safe_dump(data, f, sort_keys=False)
+
+
+def load_scenario(spec: str | None = None) -> Scenario:
+    """Scenario from a name in config/scenarios/, a YAML path, or None (rest, 700 s)."""
+    if spec is None or spec == "":
+        return Scenario()
+    path = Path(spec)
+    if not (path.suffix in (".yaml", ".yml") or path.exists()):
+        path = config_dir() / "scenarios" / f"{spec}.yaml"
+        if not path.exists():
+            names = sorted(p.stem for p in (config_dir() / "scenarios").glob("*.yaml"))
+            raise ConfigError(f"unknown scenario '{spec}' (valid: {', '.join(names)})")
+    try:
+        return Scenario.from_dict(_read_yaml(path))
+    except (TypeError, ValueError) as e:
+        if isinstance(e, ConfigError):
+            raise
+        raise ConfigError(f"{path}: {e}") from None
+
+
+def save_scenario(scenario: Scenario, path: str | Path) -> None:
+    with open(path, "w") as f:
+        yaml.safe_dump(scenario.to_dict(), f, sort_keys=False)
