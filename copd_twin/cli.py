@@ -1,0 +1,161 @@
+"""The ``copd-twin`` command: simulate, spirometry, and the distributed twin (launch).
+
+Errors are one clear line on stderr and a non-zero exit status, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+from .model.config import ConfigError
+
+
+def _progress(total: float, quiet: bool):
+    """A progress callback on stderr (only on a terminal and without --quiet)."""
+    if quiet or not sys.stderr.isatty():
+        return None, lambda: None
+    from tqdm import tqdm
+    bar = tqdm(total=round(total), unit="sim s", file=sys.stderr, leave=False)
+
+    def update(t: float):
+        bar.update(round(t) - bar.n)
+    return update, bar.close
+
+
+def _print_table(values: dict, units: dict, title: str) -> None:
+    print(title)
+    width = max(len(k) for k in values)
+    for key, value in values.items():
+        print(f"  {key:<{width}}  {value:10.3f}  {units.get(key, '')}")
+
+
+def _write_trace(trace, path: str, every: float) -> None:
+    import numpy as np
+    step = max(1, int(round(every / trace.dt)))
+    columns = {"t_s": trace.t[::step]}
+    for block, series in trace.series.items():
+        for name, values in series.items():
+            columns[f"{block}.{name}"] = np.asarray(values)[::step]
+    if path.endswith(".parquet"):
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+        pq.write_table(pa.table(columns), path)
+    elif path.endswith(".csv"):
+        names = list(columns)
+        data = np.column_stack([columns[n] for n in names])
+        np.savetxt(path, data, delimiter=",", header=",".join(names), comments="", fmt="%.9g")
+    else:
+        raise ConfigError(f"--out {path}: use a .csv or .parquet file name")
+
+
+def cmd_simulate(args) -> int:
+    from .model.analysis import TPSS_UNITS, tpss
+    from .model.config import load_params, load_scenario
+    from .model.loop import ClosedLoop
+    import dataclasses
+
+    params = load_params(args.preset)
+    scenario = load_scenario(args.scenario)
+    if args.duration is not None:
+        scenario = dataclasses.replace(scenario, duration=args.duration)
+    if args.fio2 is not None:
+        if not 0.0 <= args.fio2 <= 1.0:
+            raise ConfigError(f"--fio2 {args.fio2}: a fraction in [0, 1] (0.21 is room air)")
+        scenario = dataclasses.replace(scenario, fio2=((0.0, args.fio2),))
+    if args.last <= 0 or args.last > scenario.duration:
+        raise ConfigError(f"--last {args.last}: must be in (0, duration = {scenario.duration}]")
+    update, close = _progress(scenario.duration, args.quiet)
+    try:
+        trace = ClosedLoop(params, scenario).run(progress=update)
+    finally:
+        close()
+    stats = tpss(trace, last=args.last)
+    if args.out:
+        _write_trace(trace, args.out, args.every)
+    if args.json:
+        print(json.dumps(stats))
+    else:
+        _print_table(stats, TPSS_UNITS,
+                     f"TPSS summary, last {args.last:g} s of {scenario.duration:g} s "
+                     f"({args.preset or 'healthy'}, scenario {scenario.name})")
+    return 0
+
+
+def cmd_spirometry(args) -> int:
+    from .model.analysis import SPIROMETRY_UNITS, spirometry
+    from .model.config import load_params
+    from .model.loop import ClosedLoop
+    from .model.scenario import spirometry_test
+
+    params = load_params(args.preset)
+    scenario = spirometry_test()
+    update, close = _progress(scenario.duration, args.quiet)
+    try:
+        trace = ClosedLoop(params, scenario).run(progress=update)
+    finally:
+        close()
+    metrics = spirometry(trace)
+    curve = metrics.pop("curve")
+    if args.json:
+        print(json.dumps(dict(metrics, flow_volume_curve=curve) if args.curve else metrics))
+    else:
+        _print_table(metrics, SPIROMETRY_UNITS,
+                     f"Simulated spirometry ({args.preset or 'healthy'})")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="copd-twin", description="Digital twin of the cardio-respiratory system in COPD "
+        "(Kurian et al., ACS Omega 2023).")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    def common(p):
+        p.add_argument("--preset", default=None,
+                       help="preset name (healthy, small-airways, emphysema, "
+                            "pulmonary-hypertension, copd-all, ...) or a parameter YAML file")
+        p.add_argument("--json", action="store_true", help="print one JSON object")
+        p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    p = sub.add_parser("simulate", help="run the in-process closed loop, print TPSS statistics")
+    common(p)
+    p.add_argument("--scenario", default=None, help="scenario name or YAML file (default rest)")
+    p.add_argument("--duration", type=float, default=None, help="simulated seconds (700)")
+    p.add_argument("--fio2", type=float, default=None, help="constant inspired O2 fraction")
+    p.add_argument("--last", type=float, default=200.0, help="statistics window [s] (200)")
+    p.add_argument("--out", default=None, help="write the trace to FILE.csv or FILE.parquet")
+    p.add_argument("--every", type=float, default=0.01,
+                   help="sample interval of --out [s] (0.01)")
+    p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("spirometry", help="simulate the forced vital capacity manoeuvre")
+    common(p)
+    p.add_argument("--curve", action="store_true", help="with --json: add the flow-volume curve")
+    p.set_defaults(func=cmd_spirometry)
+
+    try:
+        from .launch import add_launch_parser
+    except ImportError:
+        pass
+    else:
+        add_launch_parser(sub)
+    return parser
+
+
+def main(argv=None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except (ConfigError, ValueError, OSError) as e:
+        print(f"copd-twin: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("copd-twin: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
