@@ -34,6 +34,14 @@ def o2_content_slope(p, b):
 
 
 @kernel
+def o2_content_and_slope(p, b):
+    """(g(p), g'(p)) sharing one exponential: the capillary equation needs both."""
+    e = math.exp(-b.k_O2 * max(p, 0.0))
+    s = 1.0 - e
+    return b.K_O2 * s * s, 2.0 * b.K_O2 * b.k_O2 * e * s
+
+
+@kernel
 def o2_pressure(c, b):
     """Inverse of g: O2 partial pressure [mmHg] of content c [ml/ml] (clipped to the curve)."""
     r = math.sqrt(min(max(c, 0.0), b.K_O2 * 0.999999999) / b.K_O2)
@@ -75,10 +83,14 @@ def mwc_saturation_slope(p, b):
     kr = b.K_R * b.sigma_O2
     a = ka * max(p, 0.0)
     c = kr * max(p, 0.0)
-    g = b.L * a * (1.0 + a) ** 3 + c * (1.0 + c) ** 3
-    h = b.L * (1.0 + a) ** 4 + (1.0 + c) ** 4
-    dg = b.L * ka * (1.0 + a) ** 2 * (1.0 + 4.0 * a) + kr * (1.0 + c) ** 2 * (1.0 + 4.0 * c)
-    dh = 4.0 * (b.L * ka * (1.0 + a) ** 3 + kr * (1.0 + c) ** 3)
+    a2 = (1.0 + a) * (1.0 + a)           # powers by products: this sits in the inner loop
+    c2 = (1.0 + c) * (1.0 + c)
+    a3 = a2 * (1.0 + a)
+    c3 = c2 * (1.0 + c)
+    g = b.L * a * a3 + c * c3
+    h = b.L * a3 * (1.0 + a) + c3 * (1.0 + c)
+    dg = b.L * ka * a2 * (1.0 + 4.0 * a) + kr * c2 * (1.0 + 4.0 * c)
+    dh = 4.0 * (b.L * ka * a3 + kr * c3)
     return (dg * h - g * dh) / (h * h)
 
 

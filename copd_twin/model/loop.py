@@ -95,26 +95,34 @@ class ClosedLoop:
             progress: Callable[[float], None] | None = None) -> Trace | None:
         """Run for ``duration`` s (default: the scenario's) and return the trace."""
         duration = self.scenario.duration if duration is None else duration
-        n_windows = int(round(duration / (self.n * self.params.numerics.dt)))
-        chunks = {}
-        for _ in range(n_windows):
+        n = self.n
+        n_windows = int(round(duration / (n * self.params.numerics.dt)))
+        total = n_windows * n
+        if record:   # preallocated: one row per series, one column per step
+            mons = {name: np.empty((len(blk.monitors), total))
+                    for name, blk in self.blocks.items()}
+            sigs = {}
+        for w in range(n_windows):
             res = self.step()
             if record:
-                for name, blk in self.blocks.items():
-                    dest = chunks.setdefault(name, {})
-                    for j, m in enumerate(blk.monitor_names):
-                        dest.setdefault(m, []).append(res["monitors"][name][j])
+                cols = slice(w * n, (w + 1) * n)
+                for name in self.blocks:
+                    mons[name][:, cols] = res["monitors"][name]
                 for sig in res["signals"].values():
                     for field, arr in sig.items():
-                        chunks.setdefault("signals", {}).setdefault(field, []).append(arr)
+                        if field not in sigs:
+                            sigs[field] = np.empty(total)
+                        sigs[field][cols] = arr
             if progress:
                 progress(self.t)
         if not record:
             return None
         dt = self.params.numerics.dt
-        series = {b: {k: np.concatenate(v) for k, v in s.items()} for b, s in chunks.items()}
-        t0 = (self.k - n_windows) * self.n * dt
-        t = t0 + np.arange(n_windows * self.n) * dt
+        series = {name: dict(zip(blk.monitor_names, mons[name]))
+                  for name, blk in self.blocks.items()}
+        series["signals"] = sigs
+        t0 = (self.k - n_windows) * n * dt
+        t = t0 + np.arange(total) * dt
         units = {b.name: dict(b.monitors) for b in self.blocks.values()}
         return Trace(dt, t, series, units)
 

@@ -15,7 +15,7 @@ V_A replaces P_A as the state: S.1 and S.4 give dV_A/dt = P_m Q_A / P_A, so the 
 pressure enters without its derivative (P_A follows algebraically).
 """
 
-from .gas_laws import co2_content, co2_pressure, mwc_saturation_slope, o2_content, o2_content_slope
+from .gas_laws import (co2_content, co2_pressure, mwc_saturation_slope, o2_content_and_slope)
 from .jit import kernel
 
 GAS_STATES = ("V_A", "f_O2_al", "f_CO2_al", "p_O2_cap", "p_CO2_cap", "z_cap",
@@ -79,9 +79,9 @@ def gas_rhs(x, P_L, regime, f_O2_i, f_CO2_i, q_pa, q_mv, V_lv, q_tv, V_rv,
     D_O2_b = lp.D_O2 / bp.molar_volume
     D_CO2_b = lp.D_CO2 / bp.molar_volume
     buffer = 1.0 + 4.0 * bp.T_h / bp.sigma_O2 * mwc_saturation_slope(p_O2_cap, bp)
-    slope = max(o2_content_slope(p_O2_cap, bp), 1e-9)
+    c_O2_cap, slope = o2_content_and_slope(p_O2_cap, bp)
     dx[3] = (D_O2_b / (lp.V_cap * bp.sigma_O2) / buffer * (f_O2 * dry - p_O2_cap)
-             + k_flow * (c_O2_rv - o2_content(p_O2_cap, bp)) / slope)
+             + k_flow * (c_O2_rv - c_O2_cap) / max(slope, 1e-9))
     hydration = bp.delta * bp.r2
     dehydration = bp.delta * bp.l2 * bp.h
     dx[4] = (D_CO2_b / (bp.sigma_CO2 * lp.V_cap) * (f_CO2 * dry - p_CO2_cap)
@@ -91,7 +91,7 @@ def gas_rhs(x, P_L, regime, f_O2_i, f_CO2_i, q_pa, q_mv, V_lv, q_tv, V_rv,
 
     # Ventricle mixing chambers (S.22): pulmonary veins pass the capillary outflow through.
     k_lv = max(q_mv, 0.0) / V_lv
-    dx[6] = k_lv * (o2_content(p_O2_cap, bp) - c_O2_lv)
+    dx[6] = k_lv * (c_O2_cap - c_O2_lv)
     dx[7] = k_lv * (co2_content(p_CO2_cap, bp) - c_CO2_lv)
     dx[8] = k_lv * (z_cap - z_lv)
     k_rv = max(q_tv, 0.0) / V_rv
