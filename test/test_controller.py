@@ -49,14 +49,14 @@ def test_ramp_precedence():
 def test_chemoreflex_rest_and_responses():
     c = Chemoreflex()
     tabs = tuple(np.array(v) for v in Params().plant_tables)
-    f0 = ctl.ventilatory_demand(c.p_co2_s0, c.p_o2_s0, c)
+    f0 = ctl.ventilatory_demand(c.p_co2_s0, c.p_o2_a0, c)
     assert f0 == pytest.approx(1.0)
     g, k = ctl.chemoreflex_targets(f0, 0.15, c, *tabs)
     assert g == pytest.approx(13.6, abs=0.1)     # resting rate 11.7/min
     assert k == pytest.approx(0.66, abs=0.02)    # resting tidal volume 0.46 L
-    assert ctl.ventilatory_demand(c.p_co2_s0 + 3, c.p_o2_s0, c) > 1.5     # hypercapnia
-    assert ctl.ventilatory_demand(c.p_co2_s0, c.p_o2_s0 - 15, c) > 1.3    # hypoxia
-    assert ctl.ventilatory_demand(c.p_co2_s0 - 6, c.p_o2_s0, c) == 0.0    # apnoeic threshold
+    assert ctl.ventilatory_demand(c.p_co2_s0 + 3, c.p_o2_a0, c) > 1.3     # hypercapnia
+    assert ctl.ventilatory_demand(c.p_co2_s0, 60.0, c) > 1.5              # hypoxia
+    assert ctl.ventilatory_demand(c.p_co2_s0 - 10, c.p_o2_a0, c) == 0.0   # apnoeic threshold
     assert ctl.chemoreflex_targets(0.0, 0.15, c, *tabs)[0] == c.g_t_apnea
     g_hi, k_hi = ctl.chemoreflex_targets(2.0, 0.15, c, *tabs)
     assert g_hi > g and k_hi > k

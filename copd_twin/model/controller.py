@@ -74,11 +74,30 @@ def _interp(x, xs, ys):
 
 
 @kernel
-def ventilatory_demand(p_co2_s, p_o2_s, c):
-    """Demand F [multiples of resting alveolar ventilation] from sensed gases (spec §7 step 1)."""
+def hypoxic_factor(p_o2_a, c):
+    """Lloyd-Cunningham hypoxic multiplier [1] of the peripheral (arterial) pO2 [mmHg], 1 at rest.
+
+    The carotid bodies are the body's O2 sensors, so the hypoxic term reads the arterial signal
+    [CHOICE, MODEL_SPEC §7 Step 1 in the arterial domain]; the central (averaged) CO2 signal
+    stays in the CO2 term.
+    """
+    p = min(p_o2_a, c.o2_ceiling)
+    rest = 1.0 + c.o2_k / (min(c.p_o2_a0, c.o2_ceiling) - c.o2_asym)
+    return (1.0 + c.o2_k / max(p - c.o2_asym, 1.0)) / rest
+
+
+@kernel
+def ventilatory_demand(p_co2_s, p_o2_a, c):
+    """Demand F [multiples of resting alveolar ventilation] (spec §7 step 1).
+
+    CO2 term from the sensed pCO2 (threshold co2_span below its resting value), hypoxic term
+    from the peripheral pO2; capped at F_max.
+    """
     co2 = max(0.0, (p_co2_s - (c.p_co2_s0 - c.co2_span)) / c.co2_span)
-    o2 = (c.o2_span / max(p_o2_s - (c.p_o2_s0 - c.o2_span), 1.0)) ** c.n
-    return min(co2 * o2, c.F_max)
+    hyp = 1.0 + c.o2_gain * (hypoxic_factor(p_o2_a, c) - 1.0)
+    if c.o2_additive > 0.5:
+        return min(co2 + hyp - 1.0, c.F_max)
+    return min(co2 * hyp, c.F_max)
 
 
 @kernel
@@ -113,7 +132,7 @@ def controller_window(dt, n, x, p_o2_s, p_co2_s, p_o2_a, p_co2_a, o, r, c, fp, h
             F = 1.0
             g_target, k_target = c.g_t_fixed, c.K_ctrl_fixed
         else:
-            F = ventilatory_demand(p_co2_s[i], p_o2_s[i], c)
+            F = ventilatory_demand(p_co2_s[i], p_o2_a[i], c)
             g_target, k_target = chemoreflex_targets(F, V_D, c, tab_g, tab_rr, tab_a, tab_c)
         g_f += smooth * (g_target - g_f)
         k_f += smooth * (k_target - k_f)

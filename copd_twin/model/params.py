@@ -88,7 +88,7 @@ class CerebralFlow(NamedTuple):
     f: float = 0.003             # ml/(100 g)/min/mmHg^s, hypoxic term (paper prints -0.003)
     g: float = 98.0              # mmHg, hypoxic threshold
     s: float = 2.3               # 1, hypoxic exponent
-    p_co2_min: float = 20.0      # mmHg, validity range of the polynomial
+    p_co2_min: float = 25.0      # mmHg, hypocapnic plateau of CBF (polynomial valid from 20)
     p_co2_max: float = 60.0      # mmHg
     CBF_min: float = 100.0       # ml/min, floor (keeps H positive far outside the fit)
 
@@ -125,11 +125,15 @@ class Ramp(NamedTuple):
 
 class Chemoreflex(NamedTuple):
     """Map from sensed gases to (g_t, K_ctrl), MODEL_SPEC §7 [CHOICE]."""
-    p_co2_s0: float = 44.8       # mmHg, resting sensed CO2 (calibrated anchor)
-    p_o2_s0: float = 63.0        # mmHg, resting sensed O2 (calibrated anchor)
-    co2_span: float = 4.57       # mmHg, p_CO2,s0 - B_s (CO2 threshold distance)
-    o2_span: float = 39.6        # mmHg, p_O2,s0 - C_s (O2 asymptote distance)
-    n: float = 1.425             # 1, hypoxic exponent
+    p_co2_s0: float = 43.850     # mmHg, resting sensed CO2 (calibration.calibrate_rest)
+    co2_span: float = 9.14       # mmHg, p_CO2,s0 - B_s: CO2 threshold distance [CHOICE: twice
+    #                              the spec's 4.57, which makes the 16 s delayed loop oscillate]
+    p_o2_a0: float = 96.130      # mmHg, resting arterial pO2 (calibration.calibrate_rest)
+    o2_k: float = 210.0          # mmHg, Lloyd-Cunningham hypoxic constant (arterial domain)
+    o2_asym: float = 30.0        # mmHg, arterial pO2 asymptote of the hypoxic response
+    o2_ceiling: float = 100.0    # mmHg, no hypoxic drive above this arterial pO2
+    o2_additive: float = 1.0     # 1 = hypoxic drive adds to the CO2 drive, 0 = multiplies it
+    o2_gain: float = 0.75        # 1, weight of the hypoxic drive
     F_max: float = 10.0          # 1, cap on ventilatory demand
     RR0: float = 11.7            # 1/min, resting respiratory rate
     V_T0: float = 0.4615         # L, resting tidal volume
@@ -137,7 +141,7 @@ class Chemoreflex(NamedTuple):
     RR_min: float = 3.5          # 1/min
     RR_max: float = 34.6         # 1/min
     g_t_apnea: float = 4.0       # 1/s, tonic drive below the bursting window
-    tau_g: float = 2.0           # s, first-order smoothing of g_t and K_ctrl
+    tau_g: float = 5.0           # s, first-order smoothing of g_t and K_ctrl
     open_loop: float = 0.0       # 1 = use g_t_fixed / K_ctrl_fixed, ignore the gases
     g_t_fixed: float = 13.6      # 1/s
     K_ctrl_fixed: float = 0.66   # 1
@@ -159,7 +163,7 @@ class PlantTables(NamedTuple):
 class HeartRate(NamedTuple):
     """Heart-rate control H = CBF / (CBF_f H_c) (S.39-S.40)."""
     CBF_f: float = 0.15          # 1, fraction of cardiac output to the brain
-    H_c: float = 70.0            # ml, nominal stroke volume (calibrated so H = 64 at rest)
+    H_c: float = 68.000          # ml, nominal stroke volume (calibrate_rest: H = 64 at rest)
     H_min: float = 30.0          # beats/min
     H_max: float = 200.0         # beats/min
 
