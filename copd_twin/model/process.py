@@ -17,8 +17,7 @@ import numpy as np
 
 from . import circulation as cv
 from .block import Block
-from .gas_laws import (co2_content, co2_pressure, hco3_equilibrium, mwc_saturation,
-                       o2_content, o2_pressure)
+from .gas_laws import co2_pressure, hco3_equilibrium, mwc_saturation, o2_pressure
 from .jit import kernel
 from .lungs import EXPIRATION, INSPIRATION, GAS_STATES, N_GAS, airflow, alveolar_pressure, gas_rhs
 from .signals import ACTUATION, BLOOD_GASES
@@ -48,8 +47,8 @@ def process_window(t0, dt, n, x, ring, meta, ahead, P_L, E_lv, E_rv, tau, fio2, 
                    ws_m, ws_piv, q_mean, gx, k1, k2, k3, k4, tmp, look):
     """Advance the process over one window of n steps from t0; returns clamped lookups.
 
-    ``ahead`` holds this window's arterial contents on entry and the next window's on exit;
-    ``gases`` (7 x n) receives the next window's sensor signals, ``mon`` (N_MON x n) this
+    ``ahead`` and ``gases`` (7 x n) hold this window's arterial contents and sensor signals on
+    entry and the next window's on exit; ``mon`` (N_MON x n) this
     window's monitors (state at each step start, flows as step means).
     """
     y = x[I_CV:I_CV + 6]
@@ -68,8 +67,8 @@ def process_window(t0, dt, n, x, ring, meta, ahead, P_L, E_lv, E_rv, tau, fio2, 
         for j in range(6):
             mon[7 + j, i] = y[j]
         mon[13, i], mon[14, i] = P_lv, P_rv
-        p_O2_Sa = o2_pressure(ahead[i, 0], bp)
-        mon[18, i], mon[19, i] = p_O2_Sa, co2_pressure(ahead[i, 1], bp)
+        p_O2_Sa = gases[0, i]              # this window's arterial gases (sent last window)
+        mon[18, i], mon[19, i] = p_O2_Sa, gases[1, i]
         mon[20, i] = 100.0 * mwc_saturation(p_O2_Sa, bp)
         mon[21, i], mon[22, i] = o2_pressure(gx[9], bp), co2_pressure(gx[10], bp)
         mon[23, i] = fio2[i]
