@@ -84,7 +84,7 @@ KEY_PIP="$(hash_files "$ROOT/requirements.txt" "$ROOT/scripts/setup.sh"; echo "$
 if stamp_ok pip "$KEY_PIP"; then
   say "python packages: up to date"
 else
-  say "python packages: installing requirements.txt (a fresh venv takes a few minutes)"
+  say "python packages: installing requirements.txt (into a new venv: 1-3 min)"
   PIP_PIN="$(grep -m1 -i '^pip==' "$ROOT/requirements.txt" || echo pip)"
   run_logged "$STAMPS/pip-self.log" "$VPY" -m pip install --disable-pip-version-check "$PIP_PIN"
   run_logged "$STAMPS/pip.log" "$VPY" -m pip install --disable-pip-version-check -r "$ROOT/requirements.txt"
@@ -105,6 +105,7 @@ else
   if [ -f "$BUILD/install_manifest.txt" ]; then
     while IFS= read -r f; do rm -f -- "$f"; done < "$BUILD/install_manifest.txt"
   fi
+  rm -rf "$VENV"/lib/python3.*/site-packages/copd_twin_msgs  # and their __pycache__
   rm -rf "$BUILD"
   mkdir -p "$BUILD"
   # Only the venv: an inherited ROS environment (a sourced /opt/ros/...) must not leak in.
