@@ -1,0 +1,113 @@
+"""Parameter/scenario files refused with clear messages; the CLI prints numbers and one-line errors."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from copd_twin.model.config import (ConfigError, apply_overrides, load_params, load_scenario,
+                                    save_params, save_scenario, presets)
+from copd_twin.model.glossary import GLOSSARY
+from copd_twin.model.params import Params
+
+
+def test_yaml_round_trip(tmp_path):
+    p = load_params("copd-all")
+    save_params(p, tmp_path / "p.yaml")
+    assert load_params(str(tmp_path / "p.yaml")) == p
+    s = load_scenario("hypoxia")
+    save_scenario(s, tmp_path / "s.yaml")
+    assert load_scenario(str(tmp_path / "s.yaml")) == s
+
+
+def test_presets_have_the_paper_values():
+    assert load_params("small-airways").lungs.alpha == 0.205
+    e = load_params("emphysema").lungs
+    assert (e.E_T, e.V_0) == (2.75, 1.06)
+    assert load_params("pulmonary-hypertension").circulation.R_pa == 0.3698
+    all_ = load_params("copd-all")
+    assert (all_.lungs.alpha, all_.lungs.E_T, all_.circulation.R_pa) == (0.205, 2.75, 0.3698)
+    assert len(presets()) == 8                      # healthy and the 7 COPD combinations
+
+
+@pytest.mark.parametrize("text, words", [
+    ("lungs: {R: -1}", ["lungs.R", "-1", "range"]),
+    ("heart: {T_M_f: 1.5}", ["heart.T_M_f", "[0, 1]"]),
+    ("lungs: {Rx: 1}", ["lungs.Rx", "not a parameter"]),
+    ("lung: {R: 1}", ["unknown group 'lung'"]),
+    ("lungs: {R: .nan}", ["lungs.R", "finite"]),
+    ("lungs: {R: abc}", ["lungs.R", "number"]),
+    ("preset: nope", ["unknown preset 'nope'", "healthy"]),
+    ("lungs: [1, 2", ["invalid YAML"]),
+])
+def test_invalid_parameter_files(tmp_path, text, words):
+    f = tmp_path / "bad.yaml"
+    f.write_text(text)
+    with pytest.raises(ConfigError) as e:
+        load_params(str(f))
+    msg = str(e.value)
+    assert str(f) in msg or "preset" in msg
+    for w in words:
+        assert w in msg
+
+
+def test_invalid_scenarios(tmp_path):
+    f = tmp_path / "s.yaml"
+    for text, word in [("fio2: [[0, 1.5]]", "outside"), ("colour: red", "unknown key"),
+                       ("fio2: [[10, 0.2], [5, 0.1]]", "time order"), ("duration: -1", "positive")]:
+        f.write_text(text)
+        with pytest.raises(ConfigError, match=word):
+            load_scenario(str(f))
+    with pytest.raises(ConfigError, match="unknown scenario"):
+        load_scenario("nope")
+
+
+def test_apply_overrides_names_source():
+    with pytest.raises(ConfigError, match="cli: circulation.C_sa"):
+        apply_overrides(Params(), {"circulation": {"C_sa": -2}}, "cli")
+
+
+def test_glossary_covers_every_monitor_and_signal():
+    from copd_twin.model.loop import make_blocks
+    from copd_twin.model.scenario import Scenario
+    from copd_twin.model.signals import LOOP
+    blocks = make_blocks(Params(), Scenario())
+    names = {m for b in blocks.values() for m in b.monitor_names}
+    names |= {f[0] for s in LOOP for f in s.fields if not f[0].startswith(("p_", "hco3"))}
+    missing = sorted(n for n in names if n not in GLOSSARY)
+    assert not missing
+
+
+def _cli(*args):
+    return subprocess.run([sys.executable, "-m", "copd_twin.cli", *args], capture_output=True,
+                          text=True, timeout=300)
+
+
+def test_cli_simulate_json_and_csv(tmp_path):
+    out = tmp_path / "trace.csv"
+    r = _cli("simulate", "--duration", "60", "--last", "30", "--json", "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    stats = json.loads(r.stdout)
+    assert 50 < stats["heart_rate_bpm"] < 80 and "minute_ventilation_l_min" in stats
+    header = out.read_text().splitlines()[0].split(",")
+    assert header[0] == "t_s" and "process.P_sa" in header
+    assert len(out.read_text().splitlines()) == 6001        # 60 s at 10 ms + header
+
+
+def test_cli_spirometry_table():
+    r = _cli("spirometry", "--preset", "small-airways")
+    assert r.returncode == 0, r.stderr
+    assert "fev1_fvc" in r.stdout and "0.70" in r.stdout
+
+
+@pytest.mark.parametrize("args, word", [
+    (("simulate", "--preset", "nope"), "unknown preset"),
+    (("simulate", "--fio2", "3"), "--fio2"),
+    (("simulate", "--out", "x.txt", "--duration", "2", "--last", "1"), ".csv or .parquet"),
+])
+def test_cli_errors_are_one_line(args, word):
+    r = _cli(*args)
+    assert r.returncode != 0
+    assert word in r.stderr and "Traceback" not in r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1
