@@ -98,3 +98,17 @@ def gas_rhs(x, P_L, regime, f_O2_i, f_CO2_i, q_pa, q_mv, V_lv, q_tv, V_rv,
     dx[9] = k_rv * (c_O2_ret - c_O2_rv)
     dx[10] = k_rv * (c_CO2_ret - c_CO2_rv)
     dx[11] = k_rv * (z_ret - z_rv)
+
+
+@kernel
+def inspired_gas(q, V_i, f_O2_al, f_CO2_al, f_O2_d, f_CO2_d, f_O2_m, lp):
+    """(regime, f_O2,i, f_CO2,i) of S.10 for a step starting with airflow q [L/s].
+
+    Inspiration draws dead-space gas until V_D has been inspired, then mouth gas; expiration
+    has no convective term (f_i = f_al).
+    """
+    if q <= 0.0:
+        return EXPIRATION, f_O2_al, f_CO2_al
+    if V_i > lp.V_D:
+        return INSPIRATION, f_O2_m, lp.f_CO2_m
+    return INSPIRATION, f_O2_d, f_CO2_d

@@ -19,7 +19,7 @@ from . import circulation as cv
 from .block import Block
 from .gas_laws import co2_pressure, hco3_equilibrium, mwc_saturation, o2_pressure
 from .jit import kernel
-from .lungs import EXPIRATION, INSPIRATION, GAS_STATES, N_GAS, airflow, alveolar_pressure, gas_rhs
+from .lungs import GAS_STATES, N_GAS, airflow, alveolar_pressure, gas_rhs, inspired_gas
 from .signals import ACTUATION, BLOOD_GASES
 from .transport import (AHEAD_COLUMNS, COL_TISSUE, arterial_lookahead, brain_window,
                         initial_contents, new_ring, ring_lookup, ring_push, tissue_outflow)
@@ -95,15 +95,8 @@ def process_window(t0, dt, n, x, ring, meta, ahead, P_L, E_lv, E_rv, tau, fio2, 
         c_O2_ret, c_CO2_ret, z_ret = look[0], look[1], look[2]
 
         # --- gas states (RK4), inspired-gas regime from the step start (S.9-S.10)
-        regime = EXPIRATION
-        f_O2_i = gx[1]
-        f_CO2_i = gx[2]
-        if q0 > 0.0:
-            regime = INSPIRATION
-            if x[I_VI] > lp.V_D:
-                f_O2_i, f_CO2_i = fio2[i], lp.f_CO2_m
-            else:
-                f_O2_i, f_CO2_i = x[I_FD], x[I_FD + 1]
+        regime, f_O2_i, f_CO2_i = inspired_gas(q0, x[I_VI], gx[1], gx[2], x[I_FD], x[I_FD + 1],
+                                               fio2[i], lp)
         gas_rhs(gx, P_L[i], regime, f_O2_i, f_CO2_i, q_pa, q_mv, V_lv, q_tv, V_rv,
                 c_O2_ret, c_CO2_ret, z_ret, lp, bp, k1)
         for j in range(N_GAS):

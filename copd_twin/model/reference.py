@@ -113,7 +113,7 @@ from .controller import Controller, controller_window, oscillator_rhs
 from .gas_laws import (cerebral_blood_flow, co2_pressure, hco3_equilibrium, mwc_saturation,
                        o2_pressure)
 from .jit import kernel
-from .lungs import EXPIRATION, INSPIRATION, GAS_STATES, N_GAS, airflow, alveolar_pressure, gas_rhs
+from .lungs import GAS_STATES, N_GAS, airflow, alveolar_pressure, gas_rhs, inspired_gas
 from .loop import Trace
 from .params import Params
 from .process import I_CV as P_I_CV
@@ -452,14 +452,8 @@ def reference_steps(s, m0, n_steps, dt, y, d, xc, xa, fio2, met, rp, cr, sg, hp,
         # --- process: inspired-gas regime from the airflow at t (S.9-S.10, as process_window)
         P_L = lp.P_m - mp.P_L0 - mp.k_p * y[I_XM]
         q0 = airflow(y[0], P_L, lp)
-        regime = EXPIRATION
-        f_O2_i, f_CO2_i = y[G_FO2], y[G_FCO2]
-        if q0 > 0.0:
-            regime = INSPIRATION
-            if d[D_VI] > lp.V_D:
-                f_O2_i, f_CO2_i = fio2[i], lp.f_CO2_m
-            else:
-                f_O2_i, f_CO2_i = d[D_FD], d[D_FD + 1]
+        regime, f_O2_i, f_CO2_i = inspired_gas(q0, d[D_VI], y[G_FO2], y[G_FCO2], d[D_FD],
+                                               d[D_FD + 1], fio2[i], lp)
         u[U_RP], u[U_G], u[U_H], u[U_TAU] = R_app, mon_c[2, 0], H_eff, tau
         u[U_REG], u[U_FO2], u[U_FCO2] = regime, f_O2_i, f_CO2_i
 
