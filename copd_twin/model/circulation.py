@@ -115,24 +115,21 @@ def _stage_matrix(g, e_lv, e_rv, hg, c, m):
 
 @kernel
 def _lu_factor(m, piv):
-    """In-place LU with partial pivoting of the small dense matrix ``m``."""
+    """In-place LU of m = I - h gamma J, without pivoting.
+
+    J is compartmental (non-negative off-diagonal entries, flows conserve volume), so m is a
+    non-singular M-matrix and Gaussian elimination without pivoting is stable. ``piv`` is kept
+    for the calling convention.
+    """
     n = m.shape[0]
     for k in range(n):
-        p = k
-        big = abs(m[k, k])
-        for i in range(k + 1, n):
-            if abs(m[i, k]) > big:
-                big = abs(m[i, k])
-                p = i
-        piv[k] = p
-        if p != k:
-            for j in range(n):
-                m[k, j], m[p, j] = m[p, j], m[k, j]
+        piv[k] = k
         inv = 1.0 / m[k, k]
         for i in range(k + 1, n):
-            m[i, k] *= inv
             mik = m[i, k]
             if mik != 0.0:
+                mik *= inv
+                m[i, k] = mik
                 for j in range(k + 1, n):
                     m[i, j] -= mik * m[k, j]
 
@@ -141,10 +138,6 @@ def _lu_factor(m, piv):
 def _lu_solve(m, piv, b):
     """Solve m x = b in place (b becomes x) with the factors of _lu_factor."""
     n = m.shape[0]
-    for k in range(n):
-        p = piv[k]
-        if p != k:
-            b[k], b[p] = b[p], b[k]
     for i in range(n):
         s = b[i]
         for j in range(i):
@@ -176,8 +169,8 @@ def cv_step(y, e_lv, e_rv, tau, h, c, q_mean, q, g, k1, k2, y1, m, piv):
     """Advance ``y`` in place by h [s] with ROS2; add the step-mean flows to ``q_mean``.
 
     ROS2: (I - gamma h J) k1 = f(y);  (I - gamma h J) k2 = f(y + h k1) - 2 k1;
-    y_new = y + h (3 k1 + k2) / 2.  The step-mean flows are the trapezoid of the end-point
-    flows, the volumes moved per unit time over the step.
+    y_new = y + h (3 k1 + k2) / 2.  The step-mean flows are the trapezoid of the flows at y and
+    at the stage point y + h k1 (an L-stable predictor of y_new; both are evaluated anyway).
     """
     cv_flows(y, e_lv, e_rv, tau, c, q, g)
     for j in range(N_CV):
@@ -189,12 +182,11 @@ def cv_step(y, e_lv, e_rv, tau, h, c, q_mean, q, g, k1, k2, y1, m, piv):
     for j in range(N_CV):
         y1[j] = y[j] + h * k1[j]
     cv_flows(y1, e_lv, e_rv, tau, c, q, g)
+    for j in range(N_CV):
+        q_mean[j] += 0.5 * q[j]
     cv_rhs(q, c, k2)
     for j in range(N_CV):
         k2[j] -= 2.0 * k1[j]
     _lu_solve(m, piv, k2)
     for j in range(N_CV):
         y[j] += h * (1.5 * k1[j] + 0.5 * k2[j])
-    cv_flows(y, e_lv, e_rv, tau, c, q, g)
-    for j in range(N_CV):
-        q_mean[j] += 0.5 * q[j]
