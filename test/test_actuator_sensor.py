@@ -94,3 +94,14 @@ def test_block_rejects_bad_window():
         s.advance(0, {}, u)
     with pytest.raises(ValueError, match="samples"):
         s.advance(0, {}, {name: np.ones(n - 1) for name in s.input_names})
+
+
+def test_blocks_declare_the_parameter_groups_they_read():
+    from copd_twin.model.loop import make_blocks
+    from copd_twin.model.params import GROUPS
+    blocks = make_blocks(Params(), Scenario())
+    used = set()
+    for b in blocks.values():
+        assert b.param_groups and set(b.param_groups) <= set(GROUPS)
+        used |= set(b.param_groups)
+    assert used == set(GROUPS)          # every parameter belongs to some block

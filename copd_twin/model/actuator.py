@@ -106,6 +106,7 @@ class Actuator(Block):
     output_signal = ACTUATION
     monitors = MONITORS
     states = STATES
+    param_groups = ("muscle", "heart", "lungs", "numerics")
 
     def initial_state(self) -> dict:
         return {"x": np.array([0.0, 0.0, 0.0, IDLE, 0.0, 0.0])}

@@ -20,6 +20,7 @@ class Block:
     input_signal: Signal | None = None
     output_signal: Signal | None = None
     monitors: tuple = ()     # ((name, unit), ...)
+    param_groups: tuple = ()  # the Params groups the block reads (its ROS parameters)
 
     def __init__(self, params: Params, scenario: Scenario | None = None):
         self.params = params

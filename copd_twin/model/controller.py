@@ -151,6 +151,8 @@ class Controller(Block):
     output_signal = DRIVE
     monitors = MONITORS
     states = STATES
+    param_groups = ("oscillator", "ramp", "chemoreflex", "plant_tables", "cerebral_flow",
+                    "heart_rate", "lungs", "initial", "numerics")
 
     def __init__(self, params, scenario=None):
         super().__init__(params, scenario)

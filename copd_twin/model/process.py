@@ -138,6 +138,8 @@ class Process(Block):
     output_signal = BLOOD_GASES
     monitors = MONITORS
     states = STATES
+    param_groups = ("lungs", "blood", "circulation", "transport", "cerebral_flow", "muscle",
+                    "initial", "numerics")
 
     def __init__(self, params, scenario=None):
         super().__init__(params, scenario)

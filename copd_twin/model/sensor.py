@@ -28,6 +28,7 @@ class Sensor(Block):
     output_signal = SENSED_GASES
     monitors = ()
     states = ()
+    param_groups = ("sensor", "numerics")
 
     def initial_state(self) -> dict:
         return {}
