@@ -1,0 +1,117 @@
+"""The twin beside the patient: validated measurements, the twin's predictions, residuals, alerts.
+
+:class:`Observer` is the whole logic of the observer node without ROS: feed it the twin's
+monitor windows (:meth:`on_window`), measurement readings (:meth:`on_reading`) and clock ticks
+(:meth:`on_tick`); each returns the :class:`Obs` (observations) and
+:class:`~copd_twin.streams.alerts.AlertEvent` to publish. Every value of a reading is validated
+first (:func:`~copd_twin.streams.readings.check_reading`); only accepted values are compared,
+alerted on and counted as fresh.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from ..model.params import Blood
+from .alerts import AlertEngine, load_config
+from .predict import PREDICTABLE, TwinPredictor
+from .readings import Reading, check_reading
+from .spec import DEVICES, SIGNALS, with_overrides
+from .validate import Validator
+
+MEASURED, HELD, PREDICTION = 0, 1, 2      # Observation.msg status
+
+
+@dataclasses.dataclass
+class Obs:
+    signal: str
+    unit: str
+    status: int
+    t: float              # s, time of the measurement (or of the prediction)
+    measured: float
+    predicted: float
+    residual: float
+    t_pred: float         # s, time of the twin sample the prediction is from
+    source: str = ""
+
+
+class Observer:
+    def __init__(self, config: dict | None = None, blood: Blood | None = None):
+        self.config = config if config is not None else load_config()
+        obs = self.config.get("observer", {})
+        self.validator = Validator(with_overrides(self.config.get("zero_means_missing")))
+        self.predictor = TwinPredictor(blood, horizon=float(obs.get("horizon", 60.0)),
+                                       p_pa_mean_window=float(obs.get("p_pa_mean_window", 5.0)))
+        self.alerts = AlertEngine(self.config.get("rules", []), self.config.get("streams"))
+        self.publish_predictions = bool(obs.get("publish_predictions", True))
+        self.last_valid = {}          # signal -> time of its last valid sample
+        self.observed = set()         # signals that had at least one reading
+
+    # --- inputs ---------------------------------------------------------------------------
+    def on_window(self, block: str, t0: float, dt: float, names, data) -> tuple:
+        """A monitor window of the twin; returns (observations, alerts) of its predictions."""
+        if not self.predictor.add_window(block, t0, dt, names, data) or block != "process":
+            return [], []
+        t = self.predictor.latest
+        obs, alerts = [], []
+        if not self.publish_predictions:
+            return obs, alerts
+        for signal in PREDICTABLE:
+            v, tp = self.predictor.predict(signal, t)
+            if not math.isfinite(v):
+                continue
+            obs.append(Obs(signal, SIGNALS[signal].unit, PREDICTION, tp, math.nan, float(v),
+                           math.nan, tp))
+            alerts += self.alerts.on_sample(signal, tp, float(v), source="predicted")
+        return obs, alerts
+
+    def on_reading(self, reading: Reading, clock: float | None = None) -> tuple:
+        """A measurement reading; returns (observations, alerts).
+
+        One observation per accepted scalar value, one per waveform field (its last accepted
+        sample) and one per derived signal (FEV1/FVC).
+        """
+        checked = check_reading(self.validator, reading, clock)
+        dev = DEVICES[reading.device]
+        obs, alerts = [], []
+        samples = []
+        for field, signal in dev.scalars:
+            v = checked.values.get(field, math.nan)
+            if math.isfinite(v):
+                samples.append((signal, reading.t, v))
+        for field, signal in dev.waveforms:
+            arr = np.asarray(checked.values.get(field, ()), dtype=float)
+            ok = np.flatnonzero(np.isfinite(arr))
+            if ok.size:
+                i = ok[-1]
+                samples.append((signal, reading.t + i * reading.sample_period, float(arr[i])))
+        samples += [(name, reading.t, v) for name, v in checked.derived.items()]
+        for signal, t, v in samples:
+            self.observed.add(signal)
+            self.last_valid[signal] = max(t, self.last_valid.get(signal, -math.inf))
+            alerts += self.alerts.on_valid(signal, t)
+            alerts += self.alerts.on_sample(signal, t, v)
+            obs.append(self._observe(signal, t, v, reading.source))
+        return obs, alerts
+
+    def _observe(self, signal: str, t: float, v: float, source: str) -> Obs:
+        pred, tp = self.predictor.predict(signal, t)
+        status = HELD if t > self.predictor.latest + self._sample_period() else MEASURED
+        return Obs(signal, SIGNALS[signal].unit, status, t, v, float(pred), v - float(pred),
+                   float(tp), source)
+
+    def _sample_period(self) -> float:
+        w = self.predictor.windows["process"]
+        return w.dt[-1] if w.dt else 0.0
+
+    def on_tick(self, now: float) -> list:
+        """Stale / missing stream checks at clock time ``now``; returns alerts."""
+        return self.alerts.on_tick(now, self.last_valid, self.validator.stale_after)
+
+    # --- outputs --------------------------------------------------------------------------
+    @property
+    def counts(self):
+        return self.validator.counts

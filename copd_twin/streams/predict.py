@@ -1,0 +1,205 @@
+"""The twin's prediction of each measured signal, from the blocks' monitor windows.
+
+The observer keeps the last ``horizon`` seconds of a few monitor series at full rate (and a mean
+per window for older times) and answers ``predict(signal, t)``:
+
+=================  ==========================================================================
+signal             prediction at time t
+=================  ==========================================================================
+spo2               100 f~(p_O2,Sa(t)): the MWC saturation curve (gas_laws.mwc_saturation) of
+                   the arterial pO2 (an oximeter reads the arterial saturation)
+pulse_rate,        the heart rate H(t) of the actuator
+heart_rate
+etco2              alveolar pCO2 at the end of the last expiration before t (the sample before
+                   the airflow turns inspiratory)
+respiratory_rate   60 / mean interval of the last (up to 4) breath onsets before t
+co2                the capnogram: alveolar pCO2 while the airflow is expiratory, else 0
+flow, volume       airflow; alveolar volume above its level at the last breath onset
+pao2, paco2        p_O2,Sa, p_CO2,Sa (arterial, after the transport delay)
+hco3               the arterial bicarbonate of blood_gases, in mmol/L
+ph                 -log10 of the [H+] that puts that bicarbonate in equilibrium with p_CO2,Sa
+                   (the model's own chemistry, gas_laws.hco3_equilibrium solved for h)
+p_pa, p_pa_mean    P_pa(t); its mean over the ``p_pa_mean_window`` seconds before t
+fio2               the inspired O2 fraction the process used
+fev1, fvc,         none in quiet breathing (NaN): the twin's spirometry is a separate
+fev1_fvc           manoeuvre (``copd-twin spirometry``)
+=================  ==========================================================================
+
+A prediction is returned with the time of the twin sample it comes from: when the twin has
+not reached ``t`` yet, that is its latest sample (the observer marks it HELD).
+"""
+
+from __future__ import annotations
+
+import bisect
+import collections
+import math
+
+import numpy as np
+
+from ..model.gas_laws import mwc_saturation
+from ..model.params import Blood
+
+# block -> monitor series the predictions need (names of copd_twin.model.<block>.MONITORS)
+SERIES = {
+    "process": ("p_O2_Sa", "p_CO2_Sa", "p_CO2_al", "airflow", "V_A", "P_pa", "f_O2_m"),
+    "actuator": ("heart_rate",),
+    "blood_gases": ("hco3_sa",),
+}
+PREDICTABLE = ("spo2", "pulse_rate", "heart_rate", "etco2", "respiratory_rate", "co2", "flow",
+               "volume", "pao2", "paco2", "hco3", "ph", "p_pa", "p_pa_mean", "fio2")
+RR_BREATHS = 4           # breath intervals averaged for the respiratory rate
+MAX_BREATHS = 64         # breath onsets remembered
+
+
+class _Windows:
+    """Consecutive windows of one block's series: full rate over a horizon, means before."""
+
+    def __init__(self, names: tuple, horizon: float):
+        self.names = names
+        self.horizon = horizon
+        self.t0 = collections.deque()     # window start times
+        self.dt = collections.deque()
+        self.data = collections.deque()   # arrays [len(names), n]
+        self.old = collections.deque(maxlen=100_000)   # (t0, t1, means) of dropped windows
+
+    def add(self, t0: float, dt: float, data: np.ndarray) -> None:
+        if self.t0 and t0 < self.t0[-1] + 1e-9:          # a repeat or a restart: start over
+            self.t0.clear(), self.dt.clear(), self.data.clear(), self.old.clear()
+        self.t0.append(t0), self.dt.append(dt), self.data.append(data)
+        while self.t0 and self.end - self.t0[0] > self.horizon + self.span(0):
+            a, d, x = self.t0.popleft(), self.dt.popleft(), self.data.popleft()
+            self.old.append((a, a + d * x.shape[1], x.mean(axis=1)))
+
+    def span(self, i: int) -> float:
+        return self.dt[i] * self.data[i].shape[1]
+
+    @property
+    def end(self) -> float:
+        return self.t0[-1] + self.span(-1) if self.t0 else -math.inf
+
+    @property
+    def last_time(self) -> float:
+        """Time of the latest sample (its start)."""
+        return self.end - self.dt[-1] if self.t0 else -math.inf
+
+    def at(self, name: str, t: float) -> tuple:
+        """(value, sample time) of series ``name`` at t: the latest sample if t is ahead."""
+        j = self.names.index(name)
+        if not self.t0:
+            return math.nan, math.nan
+        if t >= self.last_time:
+            return float(self.data[-1][j, -1]), self.last_time
+        if t >= self.t0[0]:
+            w = bisect.bisect_right(self.t0, t) - 1
+            i = min(int((t - self.t0[w]) / self.dt[w]), self.data[w].shape[1] - 1)
+            return float(self.data[w][j, i]), self.t0[w] + i * self.dt[w]
+        starts = [o[0] for o in self.old]
+        w = bisect.bisect_right(starts, t) - 1
+        if w < 0:
+            return math.nan, math.nan
+        a, b, means = self.old[w]
+        return float(means[j]), 0.5 * (a + b)
+
+    def mean(self, name: str, t_from: float, t_to: float) -> float:
+        """Mean of ``name`` over the full-rate samples in [t_from, t_to]."""
+        j = self.names.index(name)
+        parts = []
+        for a, d, x in zip(self.t0, self.dt, self.data):
+            if a + d * x.shape[1] < t_from or a > t_to:
+                continue
+            times = a + np.arange(x.shape[1]) * d
+            sel = (times >= t_from) & (times <= t_to)
+            if np.any(sel):
+                parts.append(x[j, sel])
+        return float(np.mean(np.concatenate(parts))) if parts else math.nan
+
+
+class TwinPredictor:
+    """Predictions of the measured signals from the twin's monitor windows."""
+
+    def __init__(self, blood: Blood | None = None, horizon: float = 60.0,
+                 p_pa_mean_window: float = 5.0):
+        self.blood = blood or Blood()
+        self.p_pa_mean_window = p_pa_mean_window
+        self.windows = {b: _Windows(names, horizon) for b, names in SERIES.items()}
+        self.onsets = collections.deque(maxlen=MAX_BREATHS)   # (t, etco2, V_A at onset)
+        self._last_flow = None   # (t, airflow, p_CO2_al, V_A) of the last process sample
+
+    def add_window(self, block: str, t0: float, dt: float, names, data: np.ndarray) -> bool:
+        """Take one monitor window (``data[j]`` = series ``names[j]``); False if not needed."""
+        if block not in SERIES:
+            return False
+        want = SERIES[block]
+        names = list(names)
+        try:
+            rows = [names.index(n) for n in want]
+        except ValueError:
+            return False
+        data = np.asarray(data, dtype=float).reshape(len(names), -1)[rows]
+        if block == "process":
+            self._breaths(t0, dt, data)
+        self.windows[block].add(float(t0), float(dt), data)
+        return True
+
+    def _breaths(self, t0: float, dt: float, data: np.ndarray) -> None:
+        """Record breath onsets (airflow turning inspiratory) and the end-tidal pCO2 before."""
+        q, pco2, va = data[3], data[2], data[4]
+        prev, first = self._last_flow, t0
+        if prev is not None and t0 <= prev[0]:           # the twin restarted
+            self.onsets.clear()
+            prev = None
+        if prev is not None and abs(prev[0] + dt - t0) < 0.5 * dt:   # continues the last window
+            q, pco2, va = (np.concatenate(([a], b)) for a, b in zip(prev[1:], (q, pco2, va)))
+            first = t0 - dt
+        up = np.flatnonzero((q[1:] > 0.0) & (q[:-1] <= 0.0)) + 1
+        for i in up:
+            self.onsets.append((first + i * dt, float(pco2[i - 1]), float(va[i])))
+        self._last_flow = (t0 + (data.shape[1] - 1) * dt, float(data[3, -1]), float(data[2, -1]),
+                           float(data[4, -1]))
+
+    @property
+    def latest(self) -> float:
+        """Time of the twin's latest process sample (-inf before the first window)."""
+        return self.windows["process"].last_time
+
+    def predict(self, signal: str, t: float) -> tuple:
+        """(predicted value, time of the twin sample it is from); (NaN, NaN) if none."""
+        p = self.windows["process"]
+        if signal == "spo2":
+            v, tp = p.at("p_O2_Sa", t)
+            return (100.0 * mwc_saturation(v, self.blood) if math.isfinite(v) else v), tp
+        if signal in ("pulse_rate", "heart_rate"):
+            return self.windows["actuator"].at("heart_rate", t)
+        simple = {"pao2": "p_O2_Sa", "paco2": "p_CO2_Sa", "flow": "airflow", "p_pa": "P_pa",
+                  "fio2": "f_O2_m"}
+        if signal in simple:
+            return p.at(simple[signal], t)
+        if signal in ("etco2", "respiratory_rate", "volume"):
+            before = [o for o in self.onsets if o[0] <= t]
+            if signal == "etco2":
+                return (before[-1][1], before[-1][0]) if before else (math.nan, math.nan)
+            if signal == "volume":
+                v, tp = p.at("V_A", t)
+                return (v - before[-1][2], tp) if before else (math.nan, math.nan)
+            last = before[-(RR_BREATHS + 1):]
+            if len(last) < 2:
+                return math.nan, math.nan
+            return 60.0 * (len(last) - 1) / (last[-1][0] - last[0][0]), last[-1][0]
+        if signal == "co2":
+            q, tp = p.at("airflow", t)
+            pco2, _ = p.at("p_CO2_al", t)
+            return (pco2 if q < 0.0 else 0.0) if math.isfinite(q) else math.nan, tp
+        if signal == "p_pa_mean":
+            tp = min(t, p.last_time)
+            return p.mean("P_pa", tp - self.p_pa_mean_window, tp), tp
+        if signal in ("hco3", "ph"):
+            z, tp = self.windows["blood_gases"].at("hco3_sa", t)
+            if signal == "hco3":
+                return 1e3 * z, tp
+            pco2, _ = p.at("p_CO2_Sa", t)
+            b = self.blood
+            if not (z > 0 and pco2 > 0):
+                return math.nan, tp
+            return -math.log10(b.r2 * b.sigma_CO2 * pco2 / (b.l2 * z)), tp
+        return math.nan, math.nan

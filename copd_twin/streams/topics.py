@@ -1,0 +1,51 @@
+"""Topics of the measurement streams, relative to the patient's (the twin's) namespace.
+
+=================================  ===================================  ========================
+topic                              type (copd_twin_msgs/msg/...)        written by
+=================================  ===================================  ========================
+measured/pulse_oximetry            PulseOximetry                        devices, replay
+measured/capnography               Capnography                          devices, replay
+measured/spirometry                Spirometry                           devices, replay
+measured/blood_gas                 ArterialBloodGas                     devices, replay
+measured/pulmonary_artery_pressure PulmonaryArteryPressure              devices, replay
+measured/heart_rate                HeartRate                            devices, replay
+measured/inspired_o2               InspiredOxygen                       devices, replay
+observer/<signal>                  Observation                          observer
+alerts                             Alert                                observer
+drive/fio2                         InspiredOxygen (validated)           drive (fio2: measured)
+blood_gases_driven                 BloodGases (measured arterial part)  drive (arterial_gases)
+diagnostics                        diagnostic_msgs/DiagnosticArray      observer, drive, replay
+=================================  ===================================  ========================
+
+``diagnostics`` is relative like the twin's own (``/diagnostics`` for a twin in the root
+namespace). The observer reads the twin's ``process/monitor``, ``actuator/monitor``
+(SignalWindow) and ``blood_gases``; the sim clock is ``/clock`` remapped as the twin's.
+"""
+
+from __future__ import annotations
+
+from .spec import DEVICES, SIGNALS
+
+ALERTS_TOPIC = "alerts"
+OBSERVER_PREFIX = "observer"
+DRIVE_FIO2_TOPIC = "drive/fio2"
+DRIVEN_GASES_TOPIC = "blood_gases_driven"
+DIAGNOSTICS_TOPIC = "diagnostics"
+
+
+def observation_topic(signal: str) -> str:
+    return f"{OBSERVER_PREFIX}/{signal}"
+
+
+def observed_signals() -> tuple:
+    """Signals with an observer topic: every measured signal (FEV1/FVC, derived, included)."""
+    return tuple(SIGNALS)
+
+
+def stream_topics() -> list:
+    """(relative topic, copd_twin_msgs message name) of every stream topic, for recording."""
+    out = [(d.topic, d.message) for d in DEVICES.values()]
+    out += [(observation_topic(s), "Observation") for s in observed_signals()]
+    out += [(ALERTS_TOPIC, "Alert"), (DRIVE_FIO2_TOPIC, "InspiredOxygen"),
+            (DRIVEN_GASES_TOPIC, "BloodGases")]
+    return out
