@@ -1,0 +1,194 @@
+"""Case definitions: one independent simulation and what is measured from it.
+
+A :class:`Case` is (parameters, scenario, measure, options). ``execute()`` runs the closed loop
+and returns a JSON-able dict; nothing else is kept from the trace, so a worker never ships a
+trace between processes. Long runs are simulated without recording and only the analysed tail
+is recorded (``ClosedLoop.run`` continues from its state, so the tail is the same samples as in
+a full recording). :class:`Protocol` holds every duration of the studies; ``Protocol.quick()``
+is the reduced set used in CI.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+
+import numpy as np
+
+from ..model.analysis import spirometry, tpss
+from ..model.loop import ClosedLoop
+from ..model.params import Params
+from ..model.scenario import Scenario, hypoxia_steps, spirometry_test
+
+
+@dataclasses.dataclass(frozen=True)
+class Protocol:
+    """Durations and levels of the study protocols (MODEL_SPEC §13, PAPER_TARGETS.md)."""
+    quick: bool = False
+    tpss_duration: float = 700.0       # s, TPSS: simulate 700 s ...
+    tpss_last: float = 200.0           # s, ... and average the last 200 s
+    hypoxia_levels: tuple = (0.21, 0.18, 0.16, 0.14, 0.12, 0.10)
+    hypoxia_step: float = 300.0        # s per level
+    hypoxia_last: float = 200.0        # s, mean of the final 200 s of each level
+    factorial_duration: float = 1000.0  # s, the two runs of each factorial case
+    factorial_last: float = 100.0      # s, mean of the last 100 s
+    factorial_fio2: tuple = (0.21, 0.12)
+    spirometry_duration: float = 70.0  # s, the spirometry run (manoeuvre at ~50 s)
+    ph_duration: float = 110.0         # s, pulmonary hypertension criterion run ...
+    ph_last: float = 10.0              # s, ... mean P_pa of its last 10 s
+
+    @classmethod
+    def reduced(cls) -> "Protocol":
+        """Shortened runs (about a tenth) for CI and smoke tests; spirometry and the
+        calibration criteria are kept as they are (they are short already)."""
+        return cls(quick=True, tpss_duration=120.0, tpss_last=40.0, hypoxia_step=60.0,
+                   hypoxia_last=40.0, factorial_duration=100.0, factorial_last=30.0)
+
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
+
+
+def _canonical(obj) -> str:
+    return json.dumps(obj, sort_keys=True, separators=(",", ":"), default=_jsonable)
+
+
+def _jsonable(o):
+    if isinstance(o, (np.floating, np.integer)):
+        return o.item()
+    if isinstance(o, tuple):
+        return list(o)
+    raise TypeError(f"not JSON-able: {type(o).__name__}")
+
+
+@dataclasses.dataclass(frozen=True)
+class Case:
+    """One simulation: ``measure`` in MEASURES applied to a run of ``scenario``."""
+    label: str
+    params: Params
+    scenario: Scenario
+    measure: str
+    options: tuple = ()          # ((name, value), ...), measure options (hashable)
+
+    kind = "case"
+
+    def __post_init__(self):
+        if self.measure not in MEASURES:
+            raise ValueError(f"unknown measure {self.measure!r} (known: {', '.join(MEASURES)})")
+
+    @property
+    def opts(self) -> dict:
+        return dict(self.options)
+
+    def key_material(self) -> dict:
+        return {"kind": self.kind, "measure": self.measure, "options": self.opts,
+                "params": self.params.to_dict(), "scenario": self.scenario.to_dict()}
+
+    def key(self, code_version: str) -> str:
+        return hashlib.sha256(_canonical({**self.key_material(), "code": code_version})
+                              .encode()).hexdigest()
+
+    @property
+    def simulated_seconds(self) -> float:
+        return float(self.scenario.duration)
+
+    def execute(self, context=None) -> dict:
+        return MEASURES[self.measure](self.params, self.scenario, **self.opts)
+
+
+# --- measures -------------------------------------------------------------------------------
+def measure_tpss(params: Params, scenario: Scenario, last: float) -> dict:
+    """TPSS statistics of the last ``last`` seconds (only that tail is recorded)."""
+    loop = ClosedLoop(params, scenario)
+    if scenario.duration > last:
+        loop.run(scenario.duration - last, record=False)
+    return tpss(loop.run(last), last=last)
+
+
+def measure_spirometry(params: Params, scenario: Scenario, curve_every: int = 2) -> dict:
+    """Spirometry metrics and the flow-volume curve (every ``curve_every``-th point of it)."""
+    metrics = spirometry(ClosedLoop(params, scenario).run())
+    curve = metrics.pop("curve")
+    metrics["curve"] = {k: [round(x, 6) for x in v[::curve_every]] for k, v in curve.items()}
+    return metrics
+
+
+def measure_ppa(params: Params, scenario: Scenario, last: float) -> dict:
+    """Pulmonary artery pressure (mean, min, max) over the last ``last`` seconds."""
+    loop = ClosedLoop(params, scenario)
+    if scenario.duration > last:
+        loop.run(scenario.duration - last, record=False)
+    p = loop.run(last)["process.P_pa"]
+    return {"pulmonary_artery_pressure_mean_mmhg": float(np.mean(p)),
+            "pulmonary_artery_pressure_min_mmhg": float(np.min(p)),
+            "pulmonary_artery_pressure_max_mmhg": float(np.max(p))}
+
+
+COURSE_SERIES = {"heart_rate_bpm": "actuator.heart_rate", "pao2_mmhg": "process.p_O2_Sa",
+                 "paco2_mmhg": "process.p_CO2_Sa", "alveolar_po2_mmhg": "process.p_O2_al",
+                 "alveolar_pco2_mmhg": "process.p_CO2_al", "sao2_percent": "process.SaO2",
+                 "pulmonary_artery_pressure_mean_mmhg": "process.P_pa"}
+
+
+def measure_steps(params: Params, scenario: Scenario, step: float, last: float,
+                  bin_s: float = 5.0) -> dict:
+    """Stepped-FiO2 run: TPSS of the final ``last`` s of each ``step``-long level, and time
+    courses (``bin_s`` means of heart rate and gases; breath-by-breath rate and ventilation)."""
+    loop = ClosedLoop(params, scenario)
+    n_levels = int(round(scenario.duration / step))
+    levels, course = [], {k: [] for k in COURSE_SERIES}
+    course["t_s"] = []
+    r_p, flow = [], []
+    dt = params.numerics.dt
+    nb = int(round(bin_s / dt))
+    for i in range(n_levels):
+        chunk = loop.run(step)
+        stats = tpss(chunk, last=last)
+        stats["fio2"] = float(scenario.fio2_at(np.array([chunk.t[0]]))[0])
+        stats["t_start_s"] = float(chunk.t[0])
+        levels.append(stats)
+        m = (chunk.t.size // nb) * nb
+        course["t_s"].extend((chunk.t[:m:nb] + 0.5 * bin_s).tolist())
+        for name, key in COURSE_SERIES.items():
+            course[name].extend(np.mean(chunk[key][:m].reshape(-1, nb), axis=1).tolist())
+        r_p.append(chunk["signals.r_p"].copy())
+        flow.append(chunk["process.airflow"].copy())
+        del chunk
+    r_p, flow = np.concatenate(r_p), np.concatenate(flow)
+    on = np.flatnonzero((r_p[1:] > 0.0) & (r_p[:-1] <= 0.0)) + 1
+    inspired = np.add.reduceat(np.clip(flow, 0.0, None), on)[:-1] * dt if on.size > 1 else []
+    period = np.diff(on) * dt
+    breaths = {"t_s": (on[1:] * dt).tolist(),
+               "respiratory_rate_per_min": (60.0 / period).tolist(),
+               "minute_ventilation_l_min": (np.asarray(inspired) / period * 60.0).tolist()}
+    return {"levels": levels, "course": course, "breaths": breaths}
+
+
+MEASURES = {"tpss": measure_tpss, "spirometry": measure_spirometry, "ppa": measure_ppa,
+            "steps": measure_steps}
+
+
+# --- case constructors ----------------------------------------------------------------------
+def tpss_case(label: str, params: Params, protocol: Protocol, fio2: float = 0.21,
+              duration: float | None = None, last: float | None = None) -> Case:
+    duration = protocol.tpss_duration if duration is None else duration
+    last = protocol.tpss_last if last is None else last
+    scenario = Scenario(name=f"rest-fio2-{fio2:g}", duration=duration, fio2=((0.0, fio2),))
+    return Case(label, params, scenario, "tpss", (("last", last),))
+
+
+def spirometry_case(label: str, params: Params, protocol: Protocol) -> Case:
+    return Case(label, params, spirometry_test(duration=protocol.spirometry_duration),
+                "spirometry")
+
+
+def ppa_case(label: str, params: Params, protocol: Protocol) -> Case:
+    return Case(label, params, Scenario(name="rest", duration=protocol.ph_duration),
+                "ppa", (("last", protocol.ph_last),))
+
+
+def hypoxia_case(label: str, params: Params, protocol: Protocol) -> Case:
+    scenario = hypoxia_steps(protocol.hypoxia_levels, protocol.hypoxia_step)
+    return Case(label, params, scenario, "steps",
+                (("last", protocol.hypoxia_last), ("step", protocol.hypoxia_step)))

@@ -1,0 +1,217 @@
+"""Parallel execution of independent tasks with an on-disk result cache.
+
+A task (:class:`~copd_twin.studies.cases.Case` or a calibration search) has ``label``,
+``key(code_version)``, ``key_material()``, ``simulated_seconds`` and ``execute(context)``.
+Its cache key is the SHA-256 of the exact parameters (``Params.to_dict()``), scenario
+(``Scenario.to_dict()``), measure and options, and the code version: a hash of the source files
+of ``copd_twin/model/`` and of the studies' measuring modules (:data:`MEASURING_SOURCES`). So a
+rerun finds every result, and any change of a parameter, a protocol or the model's code misses.
+
+Hits are answered in the calling process; misses run in a ``ProcessPoolExecutor`` (``jobs``
+workers, longest first), each task an independent simulation, with a tqdm progress bar on
+stderr (only on a terminal).
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import dataclasses
+import hashlib
+import json
+import multiprocessing
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+PACKAGE_DIR = Path(__file__).resolve().parents[1]          # copd_twin/
+MEASURING_SOURCES = ("studies/cases.py", "studies/searches.py")
+START_METHOD = "spawn"     # workers import the package afresh (no fork of a threaded parent)
+
+
+def default_jobs() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:       # not on Linux
+        return os.cpu_count() or 1
+
+
+def default_cache_dir() -> Path:
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "copd_twin"
+
+
+_CODE_VERSION = None
+
+
+def code_version() -> str:
+    """SHA-256 over the model's source files and the studies' measuring modules."""
+    global _CODE_VERSION
+    if _CODE_VERSION is None:
+        h = hashlib.sha256()
+        files = sorted((PACKAGE_DIR / "model").glob("*.py"))
+        files += [PACKAGE_DIR / rel for rel in MEASURING_SOURCES]
+        for path in files:
+            h.update(str(path.relative_to(PACKAGE_DIR)).encode() + b"\0")
+            h.update(path.read_bytes() + b"\0")
+        _CODE_VERSION = h.hexdigest()
+    return _CODE_VERSION
+
+
+class Cache:
+    """JSON results under ``<dir>/studies/<key[:2]>/<key>.json`` (atomic writes).
+
+    ``Cache(None)`` is a cache that never hits and stores nothing (``--no-cache``)."""
+
+    def __init__(self, directory: str | Path | None):
+        self.root = None if directory is None else Path(directory).expanduser()
+        self.dir = None if self.root is None else self.root / "studies"
+
+    def path(self, key: str) -> Path:
+        return self.dir / key[:2] / f"{key}.json"
+
+    def get(self, key: str):
+        if self.dir is None:
+            return None
+        try:
+            with open(self.path(key)) as f:
+                return json.load(f)
+        except (OSError, ValueError):
+            return None
+
+    def put(self, key: str, entry: dict) -> None:
+        if self.dir is None:
+            return
+        path = self.path(key)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".json")
+        try:
+            with os.fdopen(fd, "w") as f:
+                json.dump(entry, f, separators=(",", ":"))
+            os.replace(tmp, path)
+        except BaseException:
+            try:
+                os.unlink(tmp)
+            except OSError:
+                pass
+            raise
+
+
+class Context:
+    """What a task sees while it runs: the cache, for the cases it evaluates itself."""
+
+    def __init__(self, cache: Cache, version: str):
+        self.cache = cache
+        self.version = version
+        self.evaluations = 0          # cases computed (not found in the cache)
+        self.simulated = 0.0          # simulated seconds of those
+
+    def evaluate(self, case) -> dict:
+        key = case.key(self.version)
+        hit = self.cache.get(key)
+        if hit is not None:
+            return hit["result"]
+        t0 = time.perf_counter()
+        result = case.execute(self)
+        self.evaluations += 1
+        self.simulated += case.simulated_seconds
+        self.cache.put(key, _entry(case, result, time.perf_counter() - t0, self.version,
+                                   case.simulated_seconds))
+        return result
+
+
+def _entry(task, result, wall: float, version: str, simulated: float) -> dict:
+    return {"label": task.label, "key_material": task.key_material(), "code": version,
+            "wall_s": wall, "simulated_s": simulated, "created": time.time(),
+            "result": result}
+
+
+@dataclasses.dataclass
+class Timing:
+    label: str
+    kind: str
+    cached: bool
+    wall_s: float              # this run's wall time of the task (0 for a hit)
+    computed_wall_s: float     # wall time when it was computed
+    simulated_s: float         # simulated seconds of the computation (a search: its cases')
+
+
+def _work(task, cache_dir, version):
+    """Worker: run one task (its own evaluations use the cache too) and store the result."""
+    cache = Cache(cache_dir)
+    context = Context(cache, version)
+    t0 = time.perf_counter()
+    result = task.execute(context)
+    wall = time.perf_counter() - t0
+    simulated = context.simulated if task.kind != "case" else task.simulated_seconds
+    cache.put(task.key(version), _entry(task, result, wall, version, simulated))
+    return result, wall, simulated
+
+
+def run_tasks(tasks, jobs: int | None = None, cache_dir: str | Path | None = None,
+              progress: bool = True, desc: str = "study"):
+    """Results of ``tasks`` (same order) and a :class:`Timing` per task.
+
+    Tasks with the same key are computed once. ``cache_dir=None`` disables the cache."""
+    version = code_version()
+    cache = Cache(cache_dir)
+    jobs = default_jobs() if jobs is None else max(1, int(jobs))
+    keys = [t.key(version) for t in tasks]
+    results, timings = {}, {}
+    todo = {}
+    for task, key in zip(tasks, keys):
+        if key in results or key in todo:
+            continue
+        hit = cache.get(key)
+        if hit is not None:
+            results[key] = hit["result"]
+            timings[key] = Timing(task.label, task.kind, True, 0.0, float(hit.get("wall_s", 0)),
+                                  float(hit.get("simulated_s", task.simulated_seconds)))
+        else:
+            todo[key] = task
+    order = sorted(todo, key=lambda k: -todo[k].simulated_seconds)   # longest first
+    show = progress and sys.stderr.isatty()
+    bar = None
+    if order and (jobs == 1 or len(order) == 1):
+        bar = _bar(len(order), desc, show)
+        for key in order:
+            results[key], wall, sim = _work(todo[key], cache.root, version)
+            timings[key] = Timing(todo[key].label, todo[key].kind, False, wall, wall, sim)
+            _tick(bar, todo[key].label)
+    elif order:
+        ctx = multiprocessing.get_context(START_METHOD)
+        with cf.ProcessPoolExecutor(max_workers=min(jobs, len(order)), mp_context=ctx) as pool:
+            futures = {pool.submit(_work, todo[k], cache.root, version): k
+                       for k in order}
+            bar = _bar(len(order), desc, show)     # after the workers started
+            try:
+                for fut in cf.as_completed(futures):
+                    key = futures[fut]
+                    results[key], wall, sim = fut.result()
+                    timings[key] = Timing(todo[key].label, todo[key].kind, False, wall, wall,
+                                          sim)
+                    _tick(bar, todo[key].label)
+            except BaseException:
+                for f in futures:
+                    f.cancel()
+                raise
+    if bar is not None:
+        bar.close()
+    seen, timing_list = set(), []
+    for key in keys:
+        if key not in seen:
+            seen.add(key)
+            timing_list.append(timings[key])
+    return [results[k] for k in keys], timing_list
+
+
+def _bar(total: int, desc: str, show: bool):
+    from tqdm import tqdm
+    return tqdm(total=total, desc=desc, unit="case", file=sys.stderr, disable=not show,
+                leave=False, dynamic_ncols=True)
+
+
+def _tick(bar, label: str) -> None:
+    bar.set_postfix_str(label[:40], refresh=False)
+    bar.update(1)
