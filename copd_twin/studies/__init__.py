@@ -1,0 +1,25 @@
+"""Studies of the paper: TPSS, hypoxia, calibration, factorial design, and the full report.
+
+``copd-twin study NAME`` (see :mod:`copd_twin.studies.cli`). Layout:
+
+- :mod:`.cases` -- case definitions (parameters, scenario, measure) and the protocols;
+- :mod:`.searches` -- the calibration root searches, each one task;
+- :mod:`.runner` -- parallel execution (ProcessPoolExecutor) and the result cache;
+- :mod:`.statistics` -- two-level designs, main-effects OLS and t-tests;
+- :mod:`.report` -- Markdown / PNG / CSV / JSON output; :mod:`.targets` -- the paper's numbers;
+- one module per study (:mod:`.tpss`, :mod:`.hypoxia`, :mod:`.calibrate`, :mod:`.factorial`),
+  each with ``tasks(protocol, options)``, ``summarize(...)``, ``text(summary)`` and
+  ``render(summary, report)``, registered in :data:`STUDIES`.
+"""
+
+from . import calibrate, factorial, hypoxia, tpss
+
+STUDIES = {m.NAME: m for m in (tpss, hypoxia, calibrate, factorial)}
+
+__all__ = ["STUDIES", "add_study_parser"]
+
+
+def add_study_parser(subparsers):
+    """Add the ``study`` sub-command to the ``copd-twin`` parser (see :mod:`.cli`)."""
+    from .cli import add_study_parser as add
+    return add(subparsers)
