@@ -1,0 +1,13 @@
+"""Visual inspection of the twin with Rerun (ROS-free; the ``viz`` node is a thin adapter).
+
+- :mod:`.entities`: where every signal and monitor goes in the Rerun entity tree (defined once,
+  from the names and units of :mod:`copd_twin.model`);
+- :mod:`.derived`: values computed in the viz layer (breaths, flow-volume loop, alerts);
+- :mod:`.logger`: :class:`~.logger.TwinLogger`, per-window column logging of any source: ROS
+  messages, an in-process :class:`~copd_twin.model.loop.ClosedLoop` run or a recorded Trace;
+- :mod:`.blueprint`: the views; :mod:`.server`: the local viewer bound to 127.0.0.1 only;
+- :mod:`.replay`: ``copd-twin view`` (.rrd files and rosbag2 .mcap recordings);
+- :mod:`.cli`: the command-line pieces (``add_view_parser``, ``add_viz_arguments``).
+
+The block nodes never import this package (nor rerun).
+"""

@@ -1,0 +1,165 @@
+"""The Rerun blueprint of the twin: the views a clinician or a modeller looks for.
+
+One function, :func:`build_blueprint`, builds every view; each is named and rooted at the entity
+paths of :mod:`.entities` (which mirror the block diagram). Tabs:
+
+- **Overview**: blood gases, SaO2, breathing (volume, airflow), arterial pressure, heart rate,
+  the control loop as a graph with live values, and the event log;
+- **Breathing**: R_p, muscle displacement, pleural and alveolar pressure, lung volume, airflow,
+  and per-breath respiratory rate, tidal volume and minute ventilation as slow trends;
+- **Circulation**: systemic and pulmonary pressures, ventricular pressures and volumes, flows,
+  heart rate, systolic / mean / diastolic arterial pressure per window;
+- **Blood gases**: alveolar, capillary, arterial, brain, sensed and venous pO2 / pCO2, SaO2,
+  bicarbonate, the arterial transport delay;
+- **Spirometry**: the flow-volume loop (tidal and forced), volume and airflow over time;
+- **Blocks**: every series by block (sensor, controller, actuator), for modellers;
+- **Events** and **Glossary** (every series with its paper symbol, unit and equation).
+
+Live mode: every time-series view scrolls with the time cursor (its visible range is relative to
+it): waveforms show the last ``wave_window`` s, trends the last ``trend_window`` s. Replays use
+the same waveform windows (scrub the time line) and show the whole run for trends.
+"""
+
+from __future__ import annotations
+
+import rerun.blueprint as rrb
+
+from .entities import CONTROL_LOOP, EVENTS, FLOW_VOLUME
+from .logger import TIMELINE
+
+WAVE_WINDOW = 20.0       # s of sim time shown by waveform views
+TREND_WINDOW = 600.0     # s of sim time shown by trend views in live mode
+LOOP_WINDOW = 30.0       # s of flow-volume loop points shown
+
+
+def _range(seconds: float | None):
+    """Visible range: the last ``seconds`` before the cursor (None: the whole time line)."""
+    if seconds is None:
+        return None
+    return rrb.VisibleTimeRange(TIMELINE,
+                                start=rrb.TimeRangeBoundary.cursor_relative(seconds=-seconds),
+                                end=rrb.TimeRangeBoundary.cursor_relative())
+
+
+def _plot(name: str, contents, seconds):
+    contents = [contents] if isinstance(contents, str) else list(contents)
+    return rrb.TimeSeriesView(name=name, origin="/", contents=contents,
+                              time_ranges=_range(seconds),
+                              plot_legend=rrb.PlotLegend(corner="LeftTop", visible=True))
+
+
+def build_blueprint(live: bool = True, wave_window: float = WAVE_WINDOW,
+                    trend_window: float = TREND_WINDOW) -> rrb.Blueprint:
+    """All views of the twin (see the module docstring)."""
+    wave = wave_window
+    trend = trend_window if live else None
+
+    def w(name, *paths):
+        return _plot(name, paths, wave)
+
+    def tr(name, *paths):
+        return _plot(name, paths, trend)
+
+    def graph():
+        off = {"enabled": False}     # nodes stay where the diagram puts them
+        return rrb.GraphView(name="Control loop (live values)", origin=CONTROL_LOOP,
+                             force_link=rrb.archetypes.ForceLink(**off),
+                             force_many_body=rrb.archetypes.ForceManyBody(**off),
+                             force_position=rrb.archetypes.ForcePosition(**off),
+                             force_center=rrb.archetypes.ForceCenter(**off),
+                             force_collision_radius=rrb.archetypes.ForceCollisionRadius(**off))
+
+    def events():
+        return rrb.TextLogView(name="Events, alerts, diagnostics", origin=EVENTS)
+
+    gases = tr("Blood gases pO2 / pCO2 [mmHg]", "process/lungs/alveolar_gases",
+               "process/circulation/arterial_gases", "process/blood_gases/brain",
+               "sensor/sensed_gases/central")
+
+    def sao2_plot():
+        return tr("SaO2 [%]", "process/circulation/saturation")
+    flow_volume = rrb.Spatial2DView(
+        name="Flow-volume loop (spirogram)", origin=FLOW_VOLUME,
+        time_ranges=_range(LOOP_WINDOW),
+        visual_bounds=rrb.VisualBounds2D(x_range=[-8.5, 0.5], y_range=[-9.0, 7.0]))
+
+    overview = rrb.Grid(
+        gases, sao2_plot(),
+        w("Lung volume [L]", "process/lungs/volume"),
+        w("Airflow [L/s]", "process/lungs/airflow"),
+        w("Arterial pressure [mmHg]", "process/circulation/systemic_pressure"),
+        tr("Heart rate [1/min]", "controller/drive/heart_rate"),
+        graph(), events(),
+        grid_columns=2, name="Overview")
+    breathing = rrb.Vertical(
+        w("Phrenic drive R_p [1]", "controller/drive/phrenic", "actuator/muscle/phrenic_applied"),
+        w("Respiratory muscle displacement x_m [m]", "actuator/muscle/displacement"),
+        w("Pleural and alveolar pressure [mmHg]", "actuator/actuation/pleural_pressure",
+          "process/lungs/alveolar_pressure"),
+        w("Lung volume V_A [L]", "process/lungs/volume"),
+        w("Airflow [L/s]", "process/lungs/airflow"),
+        rrb.Horizontal(
+            tr("Respiratory rate [1/min]", "process/lungs/per_breath/respiratory_rate"),
+            tr("Tidal volume [L]", "process/lungs/per_breath/tidal_volume"),
+            tr("Minute ventilation [L/min]", "process/lungs/per_breath/minute_ventilation")),
+        name="Breathing")
+    circulation = rrb.Vertical(
+        rrb.Horizontal(
+            w("Systemic pressures [mmHg]", "process/circulation/systemic_pressure"),
+            w("Pulmonary pressures [mmHg]", "process/circulation/pulmonary_pressure")),
+        rrb.Horizontal(
+            w("Ventricular pressures [mmHg]", "process/circulation/ventricular_pressure"),
+            w("Ventricular volumes [ml]", "process/circulation/ventricular_volume")),
+        w("Flows [ml/s]", "process/circulation/flow"),
+        rrb.Horizontal(
+            tr("Heart rate [1/min]", "controller/drive/heart_rate"),
+            tr("Arterial pressure per window [mmHg]",
+               "process/circulation/per_window/arterial_pressure")),
+        name="Circulation")
+    blood = rrb.Grid(
+        tr("Alveolar [mmHg]", "process/lungs/alveolar_gases"),
+        tr("Capillary [mmHg]", "process/lungs/capillary_gases"),
+        tr("Arterial (after the transport delay) [mmHg]", "process/circulation/arterial_gases",
+           "process/blood_gases/arterial"),
+        tr("Brain [mmHg]", "process/blood_gases/brain"),
+        tr("Sensed (chemoreceptors) [mmHg]", "sensor/sensed_gases/central",
+           "sensor/sensed_gases/peripheral"),
+        tr("Mixed venous [mmHg]", "process/circulation/venous_gases"),
+        sao2_plot(),
+        tr("Bicarbonate [mol/L]", "process/blood_gases/bicarbonate",
+           "sensor/sensed_gases/bicarbonate"),
+        tr("Arterial transport delay [s]", "process/blood_gases/arterial_delay"),
+        tr("Inspired O2 fraction [1]", "process/lungs/inspired_o2"),
+        grid_columns=2, name="Blood gases")
+    spirometry = rrb.Horizontal(
+        flow_volume,
+        rrb.Vertical(
+            _plot("Lung volume V_A [L]", ["process/lungs/volume"], 60.0),
+            _plot("Airflow [L/s]", ["process/lungs/airflow"], 60.0),
+            _plot("Spirometry phase [1]", ["actuator/spirometry_phase"], 60.0)),
+        column_shares=[3, 2], name="Spirometry")
+    blocks = rrb.Tabs(
+        rrb.Vertical(
+            w("Sensed gases [mmHg]", "sensor/sensed_gases/central",
+              "sensor/sensed_gases/peripheral"), name="sensor"),
+        rrb.Vertical(
+            w("Drive R_p [1]", "controller/drive/phrenic"),
+            w("Oscillator A, h_p [1]", "controller/oscillator"),
+            tr("Tonic drive g_t [1/s]", "controller/tonic_drive"),
+            tr("Chemoreflex K_ctrl, demand [1]", "controller/chemoreflex"), name="controller"),
+        rrb.Vertical(
+            w("Pleural pressure P_L [mmHg]", "actuator/actuation/pleural_pressure"),
+            w("dP_L/dt [mmHg/s]", "actuator/actuation/pleural_pressure_rate"),
+            w("Elastances E_lv, E_rv [mmHg/ml]", "actuator/actuation/elastance"),
+            w("Cardiac phase theta [1]", "actuator/heart/phase"),
+            tr("Vasodilation tau [1]", "actuator/actuation/vasodilation"),
+            tr("Heart rate applied [1/min]", "actuator/heart/rate"), name="actuator"),
+        name="Blocks")
+    tabs = rrb.Tabs(overview, breathing, circulation, blood, spirometry, blocks,
+                    rrb.Horizontal(graph(), events(), name="Control loop and events"),
+                    rrb.TextDocumentView(name="Glossary", origin="glossary"),
+                    name="copd_twin")
+    return rrb.Blueprint(tabs, rrb.BlueprintPanel(state="collapsed"),
+                         rrb.SelectionPanel(state="collapsed"),
+                         rrb.TimePanel(state="collapsed" if live else "expanded"),
+                         auto_views=False)

@@ -1,0 +1,502 @@
+"""Per-window logging of the twin to a Rerun recording (no ROS here).
+
+:class:`TwinLogger` takes windows of samples from any source (a ROS message, one
+:meth:`ClosedLoop.step() <copd_twin.model.loop.ClosedLoop.step>`, a slice of a
+:class:`~copd_twin.model.loop.Trace`, a recording being replayed) and logs them on the
+``sim_time`` timeline (a duration: sample i of a window starting at t0 is at t0 + i dt):
+
+- the series of :mod:`.entities`, decimated to the display rates and sent in columns
+  (``rr.send_columns``), buffered and flushed together every ``flush_period`` s of wall time
+  (and on :meth:`flush`), so the cost is a few calls per flush rather than per window;
+- static styling once (``rr.SeriesLines`` names with units, colours; the control-loop graph's
+  nodes and edges; flow-volume axes; a glossary document);
+- derived values (:mod:`.derived`): per-breath rate, tidal volume and minute ventilation,
+  per-window arterial pressures, the flow-volume loops, live labels of the control-loop graph;
+- a text log (``rr.TextLog`` under ``events/``): scenario events, alerts, diagnostics, gaps.
+
+Usage with the in-process loop::
+
+    rec = rr.RecordingStream("copd_twin"); rec.save("run.rrd")
+    log = TwinLogger(rec)
+    log_loop(log, ClosedLoop(params, scenario), duration=60.0)
+"""
+
+from __future__ import annotations
+
+import operator
+import time
+from typing import Callable
+
+import numpy as np
+import rerun as rr
+
+from . import entities as ent
+from .derived import Alerts, BreathDetector, FlowVolume
+from .entities import CONTROL_LOOP, EVENTS, FLOW_VOLUME, TREND, Entity
+
+TIMELINE = "sim_time"
+RATE_HZ = 50.0           # display rate of waveform series (one point per pixel of a 20 s plot)
+TREND_RATE_HZ = 5.0      # display rate of slow series
+FLUSH_PERIOD = 0.25      # s of wall time between flushes
+RTF_PATH = "clock/real_time_factor"
+
+O2_COLOR, CO2_COLOR = (220, 50, 47), (38, 139, 210)
+LEFT_COLOR, RIGHT_COLOR = (203, 75, 22), (42, 161, 152)
+# control-loop graph: node positions as in the diagram of copd_twin.model.signals
+NODES = ("process", "sensor", "controller", "actuator")
+NODE_POSITIONS = ((0.0, 0.0), (260.0, 0.0), (520.0, 0.0), (260.0, 160.0))
+# per-window summaries (graph labels, alerts, trends): {source: ((key, series, reducer), ...)}
+_MEAN, _MAX, _MIN = (operator.methodcaller(m) for m in ("mean", "max", "min"))
+SUMMARIES = {
+    "process": (("SaO2", "SaO2", _MEAN), ("p_CO2_Sa", "p_CO2_Sa", _MEAN),
+                ("P_sys", "P_sa", _MAX), ("P_map", "P_sa", _MEAN), ("P_dia", "P_sa", _MIN)),
+    "sensed_gases": (("p_o2_s", "p_o2_s", _MEAN), ("p_co2_s", "p_co2_s", _MEAN)),
+    "drive": (("heart_rate", "heart_rate", _MEAN), ("r_p_max", "r_p", _MAX)),
+    "actuation": (("p_l_min", "p_l", _MIN), ("p_l_max", "p_l", _MAX)),
+}
+EDGES = (("process", "sensor"), ("sensor", "controller"), ("controller", "actuator"),
+         ("actuator", "process"))
+
+
+def _color(name: str):
+    low = name.lower()
+    if "co2" in low:
+        return CO2_COLOR
+    if "o2" in low:
+        return O2_COLOR
+    if low.endswith("lv") or low.endswith("_sa") or low == "p_sa":
+        return LEFT_COLOR
+    if low.endswith("rv") or low.endswith("_pa") or low == "p_pa":
+        return RIGHT_COLOR
+    return None
+
+
+class _SourceBuffer:
+    """Decimated windows of one source and tier waiting for the next flush.
+
+    Each window is kept as one (n_names, m) block; at the flush the blocks are joined once and
+    split into the source's entities (one send_columns call each).
+    """
+    __slots__ = ("rows", "plan", "t", "x")
+
+    def __init__(self, plan):
+        # rows of the window this tier keeps, and [(Entity, rows within those)]
+        self.rows = sorted({j for _e, rows in plan for j in rows})
+        at = {j: i for i, j in enumerate(self.rows)}
+        self.plan = [(e, [at[j] for j in rows]) for e, rows in plan]
+        if self.rows == list(range(len(self.rows))):
+            self.rows = slice(0, len(self.rows))
+        self.t, self.x = [], []
+
+    def take(self):
+        t = np.concatenate(self.t)
+        x = np.concatenate(self.x, axis=1) if len(self.x) > 1 else self.x[0]
+        self.t, self.x = [], []
+        return t, x
+
+
+class TwinLogger:
+    """Logs windows of the twin's signals to ``recording`` (see the module docstring).
+
+    ``rate_hz`` / ``trend_rate_hz``: display rates of the wave / trend series (0: every
+    sample); ``flush_period``: wall seconds between automatic flushes (0: flush every window);
+    ``clock``: wall clock for the flush timing (a parameter for tests).
+    """
+
+    def __init__(self, recording: rr.RecordingStream, *, rate_hz: float = RATE_HZ,
+                 trend_rate_hz: float = TREND_RATE_HZ, flush_period: float = FLUSH_PERIOD,
+                 clock: Callable[[], float] = time.monotonic):
+        self.rec = recording
+        self.rates = {ent.WAVE: rate_hz, TREND: trend_rate_hz}
+        self.flush_period = flush_period
+        self.clock = clock
+        self._last_flush = clock()
+        self._buffers = {}             # (source, names, tier) -> _SourceBuffer
+        self._rows = {}                # path -> (kind, [times], [values])
+        self._plans = {}               # (source, names) -> [(Entity, component rows)]
+        self._fallback = {}            # (source, name) -> Entity
+        self._last_index = {}          # source -> last window index seen
+        self._means = {}               # source -> {key: window summary} (graph labels, alerts)
+        self._summary_plans = {}       # (source, names) -> ([(key, row, reducer)], positions)
+        self._pending = {}             # window start step -> {source: (t0, dt, {name: array})}
+        self._joined = set()           # sources seen by _join
+        self.breaths = BreathDetector()
+        self.flow_volume = FlowVolume()
+        self.alerts = Alerts()
+        self._last_breath = None
+        self.windows = 0
+        self._static_sent = False
+        self._diagnostics = {}         # status name -> (level, message) last logged
+        self._states = {}              # node -> handshake state last logged
+        self._clock_last = None        # (sim, wall) of the last real-time factor
+        self._styled = set()           # measured paths with their static style sent
+        self._waves = {}               # measured waveform path -> ([times], [values])
+
+    # --- static ----------------------------------------------------------------------------
+    def send_static(self) -> None:
+        """Series names with units and colours, graph nodes and edges, axes, glossary."""
+        rec = self.rec
+        for e in ent.ENTITIES:
+            self._series_style(e)
+        for d in ent.DERIVED:
+            rr.log(d.path, rr.SeriesLines(names=list(d.labels)), static=True, recording=rec)
+        rr.log(RTF_PATH, rr.SeriesLines(names=["real-time factor [sim s / wall s]"]),
+               static=True, recording=rec)
+        rr.log(CONTROL_LOOP, rr.GraphNodes(list(NODES), positions=list(NODE_POSITIONS),
+                                           labels=list(NODES)), static=True, recording=rec)
+        rr.log(CONTROL_LOOP, rr.GraphEdges(list(EDGES), graph_type="directed"), static=True,
+               recording=rec)
+        # flow-volume axes: x = -V_A (the lung empties to the right), y = airflow (down)
+        gray = [(128, 128, 128)]
+        rr.log(f"{FLOW_VOLUME}/axes",
+               rr.LineStrips2D([[[-8.0, 0.0], [0.0, 0.0]], [[-8.0, -8.0], [-8.0, 6.0]]],
+                               colors=gray, radii=0.01,
+                               labels=["lung volume V_A [L]", "airflow [L/s], expiration up"]),
+               static=True, recording=rec)
+        ticks = [(-float(v), 0.0) for v in range(0, 9)] + [(-8.0, float(y))
+                                                          for y in range(-8, 7, 2) if y]
+        rr.log(f"{FLOW_VOLUME}/axes/ticks",
+               rr.Points2D(ticks, radii=0.03, colors=gray,
+                           labels=[f"{-x:g} L" for x, _ in ticks[:9]] +
+                                  [f"{-y:+g} L/s" for _, y in ticks[9:]]),
+               static=True, recording=rec)
+        rr.log(f"{FLOW_VOLUME}/tidal", rr.LineStrips2D.from_fields(colors=[(38, 139, 210)],
+                                                                   radii=0.015),
+               static=True, recording=rec)
+        rr.log(f"{FLOW_VOLUME}/forced", rr.LineStrips2D.from_fields(colors=[(220, 50, 47)],
+                                                                    radii=0.02),
+               static=True, recording=rec)
+        rr.log("glossary", rr.TextDocument(ent.glossary_markdown(),
+                                           media_type=rr.MediaType.MARKDOWN),
+               static=True, recording=rec)
+        self._static_sent = True
+
+    def _series_style(self, e: Entity) -> None:
+        colors = [_color(n) for n in e.names]
+        kw = {"colors": colors} if all(c is not None for c in colors) and \
+            len(set(colors)) == len(colors) else {}
+        rr.log(e.path, rr.SeriesLines(names=list(e.labels), **kw), static=True, recording=self.rec)
+
+    # --- windows ---------------------------------------------------------------------------
+    def log_window(self, source: str, t0: float, dt: float, names, data, *,
+                   index: int | None = None, units=None) -> None:
+        """Log one window of ``source``: ``data[j]`` holds the n samples of ``names[j]``.
+
+        ``source`` is a loop signal topic (``blood_gases``, ...) or a block name (its monitors);
+        ``units`` (optional, one per name) label series the layout does not know.
+        """
+        if not self._static_sent:
+            self.send_static()
+        data = np.asarray(data, dtype=float)
+        names = tuple(names)
+        if data.ndim != 2 or data.shape[0] != len(names):
+            raise ValueError(f"{source}: data has shape {data.shape}, expected "
+                             f"({len(names)}, n)")
+        n = data.shape[1]
+        if n == 0:
+            return
+        self._check_index(source, t0, index)
+        k0 = int(round(t0 / dt))
+        for tier, buf in self._source_buffers(source, names, units):
+            stride = self._stride(tier, dt)
+            first = (-k0) % stride      # keep the steps k with k % stride == 0
+            if first < n:
+                buf.t.append(t0 + dt * np.arange(first, n, stride))
+                x = data[buf.rows, first::stride]      # fancy rows: a copy; a slice: a view
+                buf.x.append(x.copy() if x.base is not None else x)
+        self._derive(source, t0, dt, names, data, k0)
+        self.windows += 1
+        if self.clock() - self._last_flush >= self.flush_period:
+            self.flush()
+
+    def log_signals(self, source: str, t0: float, dt: float, arrays: dict, **kw) -> None:
+        """Log a window given as ``{name: samples}`` (a loop signal of the in-process loop)."""
+        names = tuple(arrays)
+        self.log_window(source, t0, dt, names, np.array([arrays[k] for k in names]), **kw)
+
+    def _stride(self, tier: str, dt: float) -> int:
+        rate = self.rates[tier]
+        return 1 if not rate else max(1, int(round(1.0 / (rate * dt))))
+
+    def _source_buffers(self, source, names, units):
+        key = (source, names)
+        bufs = self._plans.get(key)
+        if bufs is None:
+            plan = self._plan(source, names, units)
+            bufs = []
+            for tier in (ent.WAVE, TREND):
+                part = [(e, rows) for e, rows in plan if e.tier == tier]
+                if part:
+                    buf = self._buffers.setdefault((source, names, tier), _SourceBuffer(part))
+                    bufs.append((tier, buf))
+            self._plans[key] = bufs
+        return bufs
+
+    def _plan(self, source, names, units):
+        """[(Entity, component rows)] for a window of ``names`` of ``source``."""
+        pos = {n: j for j, n in enumerate(names)}
+        plan, known = [], set()
+        for e in ent.entities_of(source):
+            if all(n in pos for n in e.names):
+                plan.append((e, [pos[n] for n in e.names]))
+                known.update(e.names)
+        for j, n in enumerate(names):
+            if n not in known:
+                e = self._fallback.get((source, n))
+                if e is None:
+                    unit = units[j] if units is not None else "?"
+                    e = self._fallback[(source, n)] = ent.fallback_entity(source, n, unit)
+                    self._series_style(e)
+                plan.append((e, [j]))
+        return plan
+
+    def _check_index(self, source, t0, index):
+        if index is None:
+            return
+        last = self._last_index.get(source)
+        if last is not None and index != last + 1:
+            what = (f"windows {last + 1}-{index - 1} missing" if index > last + 1
+                    else f"window {index} after {last} (restart or reordering)")
+            self.log_event(t0, "twin", f"{source}: {what}", "WARN")
+        self._last_index[source] = index
+
+    # --- derived values --------------------------------------------------------------------
+    def _derive(self, source, t0, dt, names, data, k0):
+        plan = self._summary_plans.get((source, names))
+        if plan is None:
+            pos = {n: j for j, n in enumerate(names)}
+            plan = self._summary_plans[(source, names)] = (
+                [(key, pos[series], fn) for key, series, fn in SUMMARIES.get(source, ())
+                 if series in pos], pos)
+        reducers, pos = plan
+        if not reducers and source not in ("process", "actuator"):
+            return
+        n = data.shape[1]
+        t_end = t0 + (n - 1) * dt
+        means = {key: fn(data[j]) for key, j, fn in reducers}
+        self._means[source] = means
+        if means:
+            for t, level, text in self.alerts.check(t_end, source, means):
+                self.log_event(t, "alerts", text, level)
+        if source == "process" and "P_sys" in means:
+            self._row(ent.DERIVED[3].path, t_end, [means["P_sys"], means["P_map"], means["P_dia"]])
+        if source == "process" and "V_A" in pos and "airflow" in pos:
+            v, q = data[pos["V_A"]], data[pos["airflow"]]
+            for b in self.breaths.update(t0, dt, v, q):
+                self._row(ent.DERIVED[0].path, b.t, [b.rate])
+                self._row(ent.DERIVED[1].path, b.t, [b.tidal_volume])
+                self._row(ent.DERIVED[2].path, b.t, [b.minute_ventilation])
+                self._last_breath = b
+                for ev in self.alerts.check(b.t, "breath", {"respiratory_rate": b.rate}):
+                    self.log_event(ev[0], "alerts", ev[2], ev[1])
+            for t, level, text in self.alerts.check_apnea(t_end,
+                                                          self.breaths.seconds_since_onset()):
+                self.log_event(t, "alerts", text, level)
+            self._join(k0, n, "process", t0, dt, {"V_A": v, "airflow": q})
+            self._graph(t_end)
+        if source == "actuator" and "spirometry_phase" in pos:
+            self._join(k0, n, "actuator", t0, dt, {"phase": data[pos["spirometry_phase"]]})
+
+    def _join(self, k0, n, source, t0, dt, arrays):
+        """Flow-volume needs the process (V_A, airflow) and actuator (phase) of one window."""
+        self._joined.add(source)
+        entry = self._pending.setdefault(k0, {})
+        entry[source] = (t0, dt, arrays)
+        if "process" in entry and ("actuator" in entry or "actuator" not in self._joined):
+            del self._pending[k0]
+            t0, dt, p = entry["process"]
+            phase = entry["actuator"][2]["phase"] if "actuator" in entry else 0.0
+            stride = self._stride(ent.WAVE, dt)
+            tidal, forced, events = self.flow_volume.update(t0, dt, phase, p["V_A"],
+                                                            p["airflow"], stride)
+            for t, kind, text in events:
+                self.log_event(t, kind, text)
+            t_end = t0 + (p["V_A"].size - 1) * dt
+            if tidal is not None:
+                self._row(f"{FLOW_VOLUME}/tidal", t_end, tidal, kind="strip")
+            if forced is not None:
+                self._row(f"{FLOW_VOLUME}/forced", t_end, forced, kind="strip")
+        for k in [k for k in self._pending if k < k0 - 8 * n]:
+            del self._pending[k]    # a partner that never came (dropped message)
+
+    def _graph(self, t: float) -> None:
+        m = self._means
+        p, s, c, a = (m.get(k, {}) for k in ("process", "sensed_gases", "drive", "actuation"))
+        b = self._last_breath
+
+        def f(d, key, fmt):
+            return format(d[key], fmt) if key in d else "-"
+        labels = [
+            f"process\nSaO2 {f(p, 'SaO2', '.1f')} %\nP_sa {f(p, 'P_sys', '.0f')}/"
+            f"{f(p, 'P_dia', '.0f')} mmHg\n"
+            + (f"RR {b.rate:.1f}/min  V_T {b.tidal_volume:.2f} L" if b else "RR -"),
+            f"sensor\npO2,s {f(s, 'p_o2_s', '.1f')} mmHg\npCO2,s {f(s, 'p_co2_s', '.1f')} mmHg",
+            f"controller\nR_p max {f(c, 'r_p_max', '.2f')}\nHR {f(c, 'heart_rate', '.0f')}/min",
+            f"actuator\nP_L {f(a, 'p_l_min', '.1f')}..{f(a, 'p_l_max', '.1f')} mmHg",
+        ]
+        self._row(CONTROL_LOOP, t, labels, kind="graph")
+
+    def _row(self, path, t, value, kind="scalars"):
+        entry = self._rows.get(path)
+        if entry is None:
+            entry = self._rows[path] = (kind, [], [])
+        entry[1].append(t)
+        entry[2].append(value)
+
+    # --- text ------------------------------------------------------------------------------
+    def log_event(self, t: float, kind: str, text: str, level: str = "INFO") -> None:
+        """A line in the text log ``events/<kind>`` at sim time t (level INFO, WARN, ERROR)."""
+        self._row(f"{EVENTS}/{kind}", t, (text, level), kind="text")
+
+    def log_diagnostics(self, t: float, statuses) -> None:
+        """Diagnostic statuses ``[(name, level 0-3, message), ...]`` (diagnostic_msgs); only a
+        status whose level or message changed is logged."""
+        levels = {0: "INFO", 1: "WARN", 2: "ERROR", 3: "WARN"}
+        for name, level, message in statuses:
+            if self._diagnostics.get(name) == (level, message):
+                continue
+            self._diagnostics[name] = (level, message)
+            self.log_event(t, "diagnostics", f"{name}: {message}", levels.get(int(level), "INFO"))
+
+    def log_status(self, t: float, node: str, state: str) -> None:
+        """A node's handshake state (waiting, running, done): changes go to events/twin."""
+        if self._states.get(node) != state:
+            self._states[node] = state
+            self.log_event(t, "twin", f"{node}: {state}")
+
+    def log_scenario(self, scenario) -> None:
+        """The scenario's schedule (inspired O2, metabolism, spirometry) as events."""
+        for t, value in scenario.fio2:
+            self.log_event(t, "scenario", f"inspired O2 fraction F_IO2 = {value:g}")
+        for t, value in scenario.metabolism:
+            if t > 0 or value != 1.0:
+                self.log_event(t, "scenario", f"metabolism x {value:g}")
+        sp = scenario.spirometry
+        if sp.enabled:
+            self.log_event(sp.t_request, "scenario", "spirometry requested (forced vital "
+                                                     "capacity manoeuvre at the next breath)")
+
+    def log_clock(self, t_sim: float, t_wall: float) -> None:
+        """Real-time factor (sim s per wall s) of the twin, at most once per wall second."""
+        last = self._clock_last
+        if last is None:
+            self._clock_last = (t_sim, t_wall)
+        elif t_wall - last[1] >= 1.0:
+            self._row(RTF_PATH, t_sim, [(t_sim - last[0]) / (t_wall - last[1])])
+            self._clock_last = (t_sim, t_wall)
+
+    def log_measured(self, t: float, path: str, labels, values) -> None:
+        """One reading of a measurement stream: scalars ``values`` named ``labels`` at t."""
+        if path not in self._styled:
+            self._styled.add(path)
+            rr.log(path, rr.SeriesPoints(names=list(labels)), static=True, recording=self.rec)
+        self._row(path, t, list(values))
+
+    def log_waveform(self, path: str, t0: float, dt: float, values, label: str) -> None:
+        """A measured waveform: ``values[i]`` at ``t0 + i dt``."""
+        if path not in self._styled:
+            self._styled.add(path)
+            rr.log(path, rr.SeriesLines(names=[label]), static=True, recording=self.rec)
+        entry = self._waves.setdefault(path, ([], []))
+        values = np.asarray(values, dtype=float)
+        entry[0].append(t0 + dt * np.arange(values.size))
+        entry[1].append(values)
+
+    # --- flushing --------------------------------------------------------------------------
+    def flush(self) -> None:
+        """Send everything buffered (one send_columns call per entity)."""
+        rec = self.rec
+        for buf in self._buffers.values():
+            if not buf.t:
+                continue
+            t, x = buf.take()
+            index = [rr.TimeColumn(TIMELINE, duration=t)]
+            for e, rows in buf.plan:
+                cols = x[rows[0]] if len(rows) == 1 else np.ascontiguousarray(x[rows].T)
+                rr.send_columns(e.path, indexes=index, columns=rr.Scalars.columns(scalars=cols),
+                                recording=rec)
+        for path, (ts, xs) in self._waves.items():
+            if ts:
+                rr.send_columns(path, indexes=[rr.TimeColumn(TIMELINE,
+                                                             duration=np.concatenate(ts))],
+                                columns=rr.Scalars.columns(scalars=np.concatenate(xs)),
+                                recording=rec)
+                ts.clear()
+                xs.clear()
+        for path, (kind, ts, values) in self._rows.items():
+            if not ts:
+                continue
+            index = [rr.TimeColumn(TIMELINE, duration=np.asarray(ts))]
+            if kind == "scalars":
+                cols = rr.Scalars.columns(scalars=np.asarray(values, dtype=float))
+            elif kind == "strip":
+                cols = rr.LineStrips2D.columns(strips=values)
+            elif kind == "graph":
+                cols = rr.GraphNodes.columns(node_ids=list(NODES) * len(values),
+                                             labels=[x for v in values for x in v]) \
+                    .partition([len(NODES)] * len(values))
+            else:
+                cols = rr.TextLog.columns(text=[v[0] for v in values],
+                                          level=[v[1] for v in values])
+            rr.send_columns(path, indexes=index, columns=cols, recording=rec)
+            ts.clear()
+            values.clear()
+        self._last_flush = self.clock()
+
+    def close(self) -> None:
+        self.flush()
+        self.rec.flush()
+
+
+# --- in-process sources --------------------------------------------------------------------
+def monitor_names(blocks: dict) -> dict:
+    """``{block: monitor names}`` of a ClosedLoop's blocks."""
+    return {b: tuple(m[0] for m in blk.monitors) for b, blk in blocks.items()}
+
+
+def log_step(log: TwinLogger, result: dict, k: int, n: int, dt: float, names: dict) -> None:
+    """Log one :meth:`ClosedLoop.step` result of window k (n steps of dt); ``names`` from
+    :func:`monitor_names`."""
+    t0 = k * n * dt
+    for source, arrays in result["signals"].items():
+        log.log_signals(source, t0, dt, arrays, index=k)
+    for block, mon in result["monitors"].items():
+        if mon.shape[0]:
+            log.log_window(block, t0, dt, names[block], mon, index=k)
+
+
+def log_loop(log: TwinLogger, loop, duration: float, progress=None) -> None:
+    """Run ``loop`` (a ClosedLoop) for ``duration`` s, logging every window (and, from the
+    start, the scenario's schedule)."""
+    n, dt = loop.n, loop.params.numerics.dt
+    names = monitor_names(loop.blocks)
+    if loop.k == 0:
+        log.log_scenario(loop.scenario)
+    for _ in range(int(round(duration / (n * dt)))):
+        k = loop.k
+        log_step(log, loop.step(), k, n, dt, names)
+        if progress:
+            progress(loop.t)
+    log.flush()
+
+
+def log_trace(log: TwinLogger, trace, window: float = 1.0) -> None:
+    """Log a recorded :class:`~copd_twin.model.loop.Trace` in windows of ``window`` s."""
+    from ..model.signals import LOOP
+    n = max(1, int(round(window / trace.dt)))
+    signals = trace.series.get("signals", {})
+    by_topic = {sig.topic: tuple(f[0] for f in sig.fields if f[0] in signals) for sig in LOOP}
+    for k, start in enumerate(range(0, trace.t.size, n)):
+        sl = slice(start, start + n)
+        t0 = float(trace.t[start])
+        for topic, fields in by_topic.items():
+            if fields:
+                log.log_window(topic, t0, trace.dt, fields,
+                               np.vstack([signals[f][sl] for f in fields]), index=k)
+        for block, series in trace.series.items():
+            if block == "signals" or not series:
+                continue
+            names = tuple(series)
+            log.log_window(block, t0, trace.dt, names, np.vstack([series[s][sl] for s in names]),
+                           index=k, units=[trace.units.get(block, {}).get(s, "?") for s in names])
+    log.flush()

@@ -1,0 +1,216 @@
+"""From twin messages to :class:`~.logger.TwinLogger` calls (no ROS import here).
+
+The same functions serve the live ``viz`` node (rclpy messages: ``float64[]`` fields are
+``array.array``) and the replay of a recording (rosbags messages: numpy arrays): messages are
+read by field name only.
+
+Topics, relative to the twin's namespace (see :mod:`copd_twin.nodes.common`)::
+
+    blood_gases, sensed_gases, drive, actuation   -> 'signal'  (loop signals, per window)
+    <block>/monitor                               -> 'monitor' (SignalWindow)
+    diagnostics, /diagnostics                     -> 'diagnostics'
+    twin_status                                   -> 'status'  (KeyValue, JSON value)
+    /clock, clock                                 -> 'clock'
+    alerts                                        -> 'alert'   (observer alerts)
+    observer/<signal>                             -> 'observation'
+    measured/<stream>                             -> 'measured' (measurement streams)
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+
+from ..model.signals import LOOP, MONITOR_TOPIC
+from .entities import EVENTS, MEASURED
+
+SIGNAL_TOPICS = {sig.topic for sig in LOOP}
+_LEVELS = {0: "INFO", 1: "WARN", 2: "ERROR", 3: "WARN"}   # diagnostic_msgs levels (3 = STALE)
+
+
+def stamp_seconds(stamp) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def classify(topic: str, namespace: str = "") -> tuple | None:
+    """``(kind, key)`` of a topic of the twin in ``namespace``, or None."""
+    ns = "/" + namespace.strip("/") if namespace.strip("/") else ""
+    rel = topic[len(ns) + 1:] if ns and topic.startswith(ns + "/") else topic.lstrip("/")
+    if rel in SIGNAL_TOPICS:
+        return "signal", rel
+    parts = rel.split("/")
+    if len(parts) == 2 and parts[1] == MONITOR_TOPIC:
+        return "monitor", parts[0]
+    if rel == "diagnostics":
+        return "diagnostics", rel
+    if rel == "twin_status":
+        return "status", rel
+    if rel == "clock":
+        return "clock", rel
+    if rel == "alerts":
+        return "alert", rel
+    if len(parts) == 2 and parts[0] == "observer":
+        return "observation", parts[1]
+    if len(parts) == 2 and parts[0] == "measured":
+        return "measured", parts[1]
+    return None
+
+
+def _floats(a) -> np.ndarray:
+    return np.asarray(a, dtype=np.float64)
+
+
+def window_of(msg) -> tuple:
+    """``(t0, dt, n, index)`` of a loop or monitor message's WindowInfo."""
+    w = msg.window
+    return stamp_seconds(w.stamp), float(w.sample_period), int(w.n_samples), int(w.index)
+
+
+def log_signal(log, topic: str, msg) -> None:
+    """A loop signal message (BloodGases, SensedGases, RespiratoryDrive, Actuation)."""
+    t0, dt, n, index = window_of(msg)
+    fields = _SIGNAL_FIELDS[topic]
+    data = np.empty((len(fields), n))
+    for j, name in enumerate(fields):
+        data[j] = _floats(getattr(msg, name))
+    log.log_window(topic, t0, dt, fields, data, index=index)
+
+
+_SIGNAL_FIELDS = {sig.topic: tuple(f[0] for f in sig.fields) for sig in LOOP}
+
+
+def log_monitor(log, block: str, msg) -> None:
+    """A SignalWindow message: ``data[j * n + i]`` is sample i of ``names[j]``."""
+    t0, dt, n, index = window_of(msg)
+    names = tuple(msg.names)
+    data = _floats(msg.data).reshape(len(names), n)
+    log.log_window(msg.block or block, t0, dt, names, data, index=index,
+                   units=list(msg.units))
+
+
+def _level(value) -> int:
+    if isinstance(value, (bytes, bytearray)):
+        return value[0] if value else 0
+    return int(value)
+
+
+def log_diagnostics(log, msg, t: float) -> None:
+    """A diagnostic_msgs/DiagnosticArray at sim time ``t`` (its header stamp may be wall time:
+    the coordinator runs on the wall clock); only changes of each status are logged."""
+    log.log_diagnostics(t, [(s.name, _level(s.level), s.message) for s in msg.status])
+
+
+def log_status(log, msg, t: float) -> None:
+    """A twin_status KeyValue (node name, JSON status): state changes go to the event log."""
+    try:
+        state = json.loads(msg.value).get("state", "?")
+    except (ValueError, AttributeError):
+        return
+    log.log_status(t, msg.key, state)
+
+
+def log_alert(log, msg) -> None:
+    """An observer Alert (raised, active, cleared)."""
+    state = int(msg.state)
+    if state == 2:                 # ACTIVE: a re-send for late subscribers
+        return
+    level = "INFO" if state == 0 else _LEVELS.get(int(msg.severity), "WARN")
+    what = "cleared" if state == 0 else "raised"
+    log.log_event(stamp_seconds(msg.header.stamp), "alerts",
+                  f"{msg.name} {what}: {msg.text}", level)
+
+
+def log_observation(log, signal: str, msg) -> None:
+    """An observer Observation: measured, predicted and residual of one signal."""
+    t = stamp_seconds(msg.header.stamp)
+    values = [float(msg.measured), float(msg.predicted), float(msg.residual)]
+    log.log_measured(t, f"{MEASURED}/observer/{signal}",
+                     [f"measured [{msg.unit}]", f"predicted [{msg.unit}]",
+                      f"residual [{msg.unit}]"], values)
+
+
+def message_fields(msg) -> list:
+    """Field names of an rclpy or rosbags message."""
+    if hasattr(msg, "get_fields_and_field_types"):
+        return list(msg.get_fields_and_field_types())
+    fields = getattr(msg, "__dataclass_fields__", None)
+    return list(fields) if fields else [k for k in vars(msg) if not k.startswith("_")]
+
+
+def log_measured(log, stream: str, msg, units: dict | None = None) -> None:
+    """A measurement stream message: every float field is a series of
+    ``measured/<stream>/<field>`` at header.stamp; float arrays with ``sample_period`` are
+    waveforms (sample i at stamp + i sample_period). NaN fields (not measured) are skipped."""
+    units = units or {}
+    t = stamp_seconds(msg.header.stamp)
+    period = float(getattr(msg, "sample_period", 0.0) or 0.0)
+    for name in message_fields(msg):
+        if name in ("header", "sample_period"):
+            continue
+        value = getattr(msg, name)
+        unit = units.get(name, "?")
+        path = f"{MEASURED}/{stream}/{name}"
+        if isinstance(value, float):
+            if math.isfinite(value):
+                log.log_measured(t, path, [f"{name} [{unit}]"], [value])
+        elif period > 0 and not isinstance(value, (str, bytes)) and hasattr(value, "__len__"):
+            a = _floats(value)
+            if a.size:
+                log.log_waveform(path, t, period, a, f"{name} [{unit}]")
+
+
+def dispatch(log, kind: str, key: str, msg, t: float | None = None, units=None) -> None:
+    """Log a message of a topic classified by :func:`classify`."""
+    if kind == "signal":
+        log_signal(log, key, msg)
+    elif kind == "monitor":
+        log_monitor(log, key, msg)
+    elif kind == "diagnostics":
+        log_diagnostics(log, msg, t or 0.0)
+    elif kind == "status":
+        log_status(log, msg, t or 0.0)
+    elif kind == "alert":
+        log_alert(log, msg)
+    elif kind == "observation":
+        log_observation(log, key, msg)
+    elif kind == "measured":
+        log_measured(log, key, msg, (units or {}).get(key))
+    elif kind == "clock":
+        pass                         # the viz node logs the real-time factor itself
+
+
+# --- units of the measurement messages, from the comments of msg/*.msg --------------------
+_FIELD = re.compile(r"^\s*float64(?:\[\])?\s+(\w+)\s*#\s*([^,]+),")
+STREAM_TYPES = {"pulse_oximetry": "PulseOximetry", "capnography": "Capnography",
+                "spirometry": "Spirometry", "blood_gas": "ArterialBloodGas",
+                "pulmonary_artery_pressure": "PulmonaryArteryPressure",
+                "heart_rate": "HeartRate", "inspired_o2": "InspiredOxygen"}
+
+
+def field_units(msg_file: Path) -> dict:
+    """``{field: unit}`` from a .msg file's comments (``float64 spo2  # %, ...``)."""
+    out = {}
+    for line in Path(msg_file).read_text().splitlines():
+        m = _FIELD.match(line)
+        if m:
+            out[m.group(1)] = m.group(2).strip()
+    return out
+
+
+def stream_units(msg_dir: Path | None) -> dict:
+    """``{stream: {field: unit}}`` for the measurement streams whose .msg files exist."""
+    if msg_dir is None:
+        return {}
+    out = {}
+    for stream, name in STREAM_TYPES.items():
+        f = Path(msg_dir) / f"{name}.msg"
+        if f.is_file():
+            out[stream] = field_units(f)
+    return out
+
+
+EVENT_PATHS = {k: f"{EVENTS}/{k}" for k in ("alerts", "diagnostics", "scenario", "twin")}

@@ -1,0 +1,205 @@
+"""The ROS-free visualization layer: entity layout, derived values, and a recorded .rrd read
+back (entity paths, sample counts, time range, names with units)."""
+import collections
+
+import numpy as np
+import pytest
+
+rr = pytest.importorskip("rerun")
+
+from rerun.chunk import RrdReader  # noqa: E402
+
+from copd_twin.model.analysis import spirometry  # noqa: E402
+from copd_twin.model.loop import ClosedLoop  # noqa: E402
+from copd_twin.model.scenario import spirometry_test  # noqa: E402
+from copd_twin.viz import entities as ent  # noqa: E402
+from copd_twin.viz.blueprint import build_blueprint  # noqa: E402
+from copd_twin.viz.derived import Alerts, BreathDetector, FlowVolume  # noqa: E402
+from copd_twin.viz.logger import TwinLogger, log_loop, log_trace  # noqa: E402
+
+DT, N = 1e-3, 1000
+
+
+# --- layout ---------------------------------------------------------------------------------
+def test_every_signal_and_monitor_has_exactly_one_entity_with_its_model_unit():
+    units = ent.source_units()
+    mapped = collections.Counter((e.source, n) for e in ent.ENTITIES for n in e.names)
+    expected = {(s, n) for s, d in units.items() for n in d}
+    assert set(mapped) == expected
+    assert all(c == 1 for c in mapped.values())
+    for e in ent.ENTITIES:
+        assert e.units == tuple(units[e.source][n] for n in e.names)
+        assert len(set(e.units)) == 1, f"{e.path} mixes units"
+        assert e.path.split("/")[0] in ("process", "sensor", "controller", "actuator")
+        assert all(lab.endswith(f"[{u}]") for lab, u in zip(e.labels, e.units))
+    assert len({e.path for e in ent.ENTITIES}) == len(ent.ENTITIES)
+
+
+def test_entity_lookup_and_fallback():
+    assert ent.entity_of("process", "P_sa") == ("process/circulation/systemic_pressure", 0)
+    assert ent.entity_of("drive", "heart_rate")[0] == "controller/drive/heart_rate"
+    with pytest.raises(KeyError):
+        ent.entity_of("process", "no_such")
+    e = ent.fallback_entity("blood_gases", "new_field", "mmHg")
+    assert e.path == "process/other/new_field" and e.labels == ("new_field [mmHg]",)
+
+
+def test_glossary_lists_every_series():
+    text = ent.glossary_markdown()
+    for e in ent.ENTITIES:
+        assert f"`{e.path}`" in text
+
+
+def test_blueprint_builds_live_and_replay():
+    for live in (True, False):
+        build_blueprint(live=live)
+
+
+# --- derived values ---------------------------------------------------------------------------
+def _breathing(period=4.0, vt=0.5, duration=60.0, v0=2.0):
+    t = np.arange(int(round(duration / DT))) * DT
+    v = v0 + 0.5 * vt * (1 - np.cos(2 * np.pi * t / period))
+    q = np.gradient(v, DT)
+    return t, v, q
+
+
+def test_breath_detector_recovers_rate_and_tidal_volume_across_windows():
+    t, v, q = _breathing(period=4.0, vt=0.5)
+    det = BreathDetector()
+    breaths = []
+    for k in range(t.size // N):
+        sl = slice(k * N, (k + 1) * N)
+        breaths += det.update(t[k * N], DT, v[sl], q[sl])
+    assert len(breaths) >= 12
+    rates = np.array([b.rate for b in breaths])
+    vts = np.array([b.tidal_volume for b in breaths])
+    np.testing.assert_allclose(rates, 15.0, rtol=1e-3)
+    np.testing.assert_allclose(vts, 0.5, rtol=1e-3)
+    np.testing.assert_allclose([b.minute_ventilation for b in breaths], 7.5, rtol=2e-3)
+
+
+def test_apnea_alert_raises_and_clears():
+    alerts = Alerts()
+    assert alerts.check_apnea(10.0, 5.0) == []
+    raised = alerts.check_apnea(30.0, 20.0)
+    assert raised and raised[0][1] == "WARN" and "apnea" in raised[0][2]
+    assert alerts.check_apnea(31.0, 21.0) == []            # once
+    cleared = alerts.check_apnea(32.0, 0.5)
+    assert cleared and cleared[0][1] == "INFO"
+
+
+def test_threshold_alerts_have_hysteresis():
+    a = Alerts()
+    assert a.check(1.0, "process", {"SaO2": 95.0}) == []
+    assert a.check(2.0, "process", {"SaO2": 89.0})[0][1] == "WARN"
+    assert a.check(3.0, "process", {"SaO2": 91.0}) == []     # below the 92 % clearing level
+    assert a.check(4.0, "process", {"SaO2": 93.0})[0][1] == "INFO"
+
+
+@pytest.fixture(scope="module")
+def spirometry_trace():
+    return ClosedLoop(scenario=spirometry_test()).run()
+
+
+def test_streamed_spirometry_results_match_the_analysis(spirometry_trace):
+    tr = spirometry_trace
+    ref = spirometry(tr)
+    fv = FlowVolume()
+    events, forced = [], 0
+    for k in range(tr.t.size // N):
+        sl = slice(k * N, (k + 1) * N)
+        tidal, strip, ev = fv.update(tr.t[k * N], DT, tr["actuator.spirometry_phase"][sl],
+                                     tr["process.V_A"][sl], tr["process.airflow"][sl], 10)
+        events += ev
+        forced += strip is not None
+        for pts in (tidal, strip):
+            if pts is not None:
+                assert pts.shape[1] == 2
+                np.testing.assert_allclose(-pts[:, 0], tr["process.V_A"][sl][::10])
+    assert forced > 0
+    texts = [e[2] for e in events]
+    assert any("deep inspiration -> forced expiration" in x for x in texts)
+    assert fv.tlc == pytest.approx(ref["tlc_l"], abs=1e-9)
+    assert fv.fev1 == pytest.approx(ref["fev1_l"], abs=1e-9)
+    assert fv.pefr == pytest.approx(ref["pefr_l_s"], abs=1e-9)
+    result = [x for x in texts if x.startswith("spirometry result")]
+    assert len(result) == 1
+    assert f"FVC {ref['fvc_l']:.2f} L" in result[0]
+
+
+# --- a recording read back -----------------------------------------------------------------
+def read_rrd(path):
+    """{entity: (rows, t_min, t_max)} of temporal chunks and {entity: static columns}."""
+    rows, tmin, tmax, static = collections.Counter(), {}, {}, collections.defaultdict(dict)
+    for c in RrdReader(str(path)).stream():
+        batch = c.to_record_batch()
+        if c.is_static:
+            for name in batch.schema.names:
+                if not name.startswith("rerun."):
+                    static[c.entity_path][name] = batch.column(name).to_pylist()[0]
+            continue
+        ts = batch.column("sim_time").cast("int64").to_numpy() * 1e-9
+        rows[c.entity_path] += c.num_rows
+        tmin[c.entity_path] = min(tmin.get(c.entity_path, np.inf), ts.min())
+        tmax[c.entity_path] = max(tmax.get(c.entity_path, -np.inf), ts.max())
+    return {k: (rows[k], tmin[k], tmax[k]) for k in rows}, static
+
+
+def test_in_process_run_recorded_and_read_back(tmp_path):
+    path = tmp_path / "run.rrd"
+    rec = rr.RecordingStream("copd_twin")
+    rec.save(str(path), default_blueprint=build_blueprint(live=False))
+    log = TwinLogger(rec, rate_hz=50.0, trend_rate_hz=5.0)
+    log_loop(log, ClosedLoop(), 12.0)
+    log.close()
+    rr.disconnect(recording=rec)
+    data, static = read_rrd(path)
+    for e in ent.ENTITIES:
+        rows, t0, t1 = data["/" + e.path]
+        per_s = 50 if e.tier == ent.WAVE else 5
+        assert rows == per_s * 12, e.path
+        assert (t0, t1) == (pytest.approx(0.0), pytest.approx(12.0 - 1 / per_s))
+        assert static["/" + e.path]["SeriesLines:names"] == list(e.labels)
+    assert data["/process/circulation/per_window/arterial_pressure"][0] == 12
+    assert data["/control_loop"][0] == 12
+    assert data["/process/lungs/flow_volume/tidal"][0] == 12
+    rr_rows = data["/process/lungs/per_breath/respiratory_rate"]
+    assert rr_rows[0] >= 1 and 1.0 < rr_rows[1] < 12.0
+    assert "/glossary" in static and "/control_loop" in static
+    assert data["/events/scenario"][0] >= 1            # the FiO2 schedule
+
+
+def test_trace_logging_matches_the_loop_samples(tmp_path, spirometry_trace):
+    path = tmp_path / "trace.rrd"
+    rec = rr.RecordingStream("copd_twin")
+    rec.save(str(path))
+    log = TwinLogger(rec, rate_hz=0, trend_rate_hz=0)      # every sample
+    log_trace(log, spirometry_trace.window(48.0, 60.0))
+    log.close()
+    rr.disconnect(recording=rec)
+    data, _ = read_rrd(path)
+    rows, t0, t1 = data["/process/lungs/volume"]
+    assert rows == 12000 and t0 == pytest.approx(48.0) and t1 == pytest.approx(59.999)
+    assert data["/process/lungs/flow_volume/forced"][0] > 0
+    got = []
+    for c in RrdReader(str(path)).stream():
+        if c.entity_path == "/process/lungs/volume" and not c.is_static:
+            got += [x[0] for x in c.to_record_batch().column("Scalars:scalars").to_pylist()]
+    np.testing.assert_array_equal(got, spirometry_trace.window(48.0, 60.0)["process.V_A"])
+
+
+def test_window_gaps_and_unknown_series_are_reported(tmp_path):
+    path = tmp_path / "gaps.rrd"
+    rec = rr.RecordingStream("copd_twin")
+    rec.save(str(path))
+    log = TwinLogger(rec)
+    x = np.ones((2, N))
+    log.log_window("controller", 0.0, DT, ("A", "new_state"), x, index=0, units=["1", "s"])
+    log.log_window("controller", 2.0, DT, ("A", "new_state"), x, index=2, units=["1", "s"])
+    log.log_diagnostics(2.0, [("/process", 0, "ok"), ("/process", 0, "ok")])
+    log.close()
+    rr.disconnect(recording=rec)
+    data, static = read_rrd(path)
+    assert static["/controller/other/new_state"]["SeriesLines:names"] == ["new_state [s]"]
+    assert data["/events/twin"][0] == 1                     # window 1 missing
+    assert data["/events/diagnostics"][0] == 1              # logged once
