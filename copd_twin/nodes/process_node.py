@@ -1,0 +1,12 @@
+"""The process block as a ROS node (all logic in :mod:`copd_twin.nodes.block_node`)."""
+
+from ..model.process import Process
+from .block_node import main as block_main
+
+
+def main(argv=None) -> int:
+    return block_main(Process, argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
