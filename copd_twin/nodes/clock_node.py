@@ -1,0 +1,309 @@
+"""The coordinator of a twin: start-up handshake, ``/clock``, deadlines, end of run.
+
+Start: waits until every participant (parameter ``participants``) has published its status and
+every writer has matched all announced readers (see :mod:`copd_twin.nodes.common`), checks that
+all blocks use the same window, then publishes ``/clock`` = 0 and ``running``.
+
+Modes (window k covers sim time [t_k, t_{k+1}), t_k = k W):
+
+- ``lockstep``: ``/clock`` = t_{k+1} is published as soon as every block has delivered its
+  output of window k (sensed_gases, drive, actuation of window k and the process's blood gases
+  of window k + 1). Deterministic, as fast as the blocks and DDS allow; no deadlines.
+- ``realtime``: ``/clock`` follows the wall clock x ``rate``, published every ``clock_period``
+  of wall time. The process advances window k once the clock reached t_k. **Deadline:** the
+  output of window k of every block is due at t_{k+1}, the end of window k: it is *late* if it
+  has not reached the coordinator when the coordinator publishes a clock value >= t_{k+1}.
+  Each late (block, window) is reported once on ``diagnostics`` (WARN, reason ``late``), and
+  again when it arrives (``late_delivered``, with the lateness in sim seconds). Nothing is
+  skipped: the blocks still compute every window, in order, only later.
+
+End: when the clock reaches ``duration`` (rounded to whole windows) and every block delivered
+its last window, the coordinator publishes the final clock and ``ending``; once the sinks
+(recorder, viz) reported ``done`` it publishes ``done``, waits for the blocks' ``done`` and
+exits 0. In realtime mode it waits up to
+``drain_timeout`` wall seconds for late windows, then exits 4 if windows are missing. Exit 3:
+the participants did not come up within ``start_timeout``.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+import math
+from collections import Counter
+
+import numpy as np
+
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import ParameterType
+from rosgraph_msgs.msg import Clock
+
+from ..model.config import ConfigError, load_scenario
+from ..model.signals import LOOP
+from .common import (BLOCK_NAMES, CLOCK_TOPIC, COORDINATOR, QOS_CLOCK, QOS_LOOP,
+                     QOS_STATUS_READER, STATUS_TOPIC, TwinNode, block_classes,
+                     cdr_window_index, guarded, leads, message_class, run_node, time_msg,
+                     window_ns)
+from .parameters import declare, declare_double, declare_string
+
+MODES = ("lockstep", "realtime")
+LOG_PERIOD = 2.0          # s (wall), progress / waiting messages
+STALL_WARNING = 10.0      # s (wall) without progress in lockstep -> 'stall' diagnostic
+DONE_TIMEOUT = 10.0       # s (wall) waiting for the participants' 'done' at the end
+
+
+class ClockNode(TwinNode):
+    def __init__(self):
+        super().__init__(COORDINATOR, use_sim_time=False)
+        self.mode = declare_string(self, "mode", "lockstep",
+                                   "lockstep: next window as soon as all blocks delivered; "
+                                   "realtime: /clock paced to wall time x rate")
+        if self.mode not in MODES:
+            raise ConfigError(f"parameter mode: '{self.mode}' is not one of {', '.join(MODES)}")
+        self.rate = declare_double(self, "rate", 1.0, "realtime: sim seconds per wall second",
+                                   (1e-3, 1e4))
+        duration = declare_double(self, "duration", 0.0,
+                                  "run length [s sim]; 0 = the scenario's duration",
+                                  (0.0, math.inf))
+        scenario_file = declare_string(self, "scenario_file", "",
+                                       "scenario (for its duration when duration is 0)")
+        self.period = declare_double(self, "clock_period", 0.01,
+                                     "realtime: wall period of /clock [s]", (1e-3, 1.0))
+        self.participants = list(declare(
+            self, "participants", list(BLOCK_NAMES),
+            "node names to wait for before starting (the blocks, recorder, viz ...)",
+            ParameterType.PARAMETER_STRING_ARRAY))
+        self.start_timeout = declare_double(self, "start_timeout", 0.0,
+                                            "wall s to wait for the participants; 0 = forever",
+                                            (0.0, math.inf))
+        self.drain_timeout = declare_double(self, "drain_timeout", 30.0,
+                                            "realtime: wall s to wait for late windows at the "
+                                            "end", (0.0, math.inf))
+        self.duration = duration or load_scenario(scenario_file or None).duration
+        missing = [b for b in BLOCK_NAMES if b not in self.participants]
+        if missing:
+            raise ConfigError(f"parameter participants: must include {', '.join(missing)}")
+
+        self.clock_pub = self.data_publisher(Clock, CLOCK_TOPIC, QOS_CLOCK)
+        classes = block_classes()
+        for sig in LOOP:
+            offset = 1 if leads(classes[sig.producer]) else 0
+            self.create_subscription(message_class(sig.message), sig.topic,
+                                     functools.partial(self.on_window, sig.producer, offset),
+                                     QOS_LOOP, raw=True)
+        self.create_subscription(KeyValue, STATUS_TOPIC, self.on_participant, QOS_STATUS_READER)
+        self.statuses = {}
+        self.delivered = {b: 0 for b in BLOCK_NAMES}     # windows delivered, per block
+        self.late = {b: set() for b in BLOCK_NAMES}      # windows found late, not yet here
+        self.window_ns = None
+        self.n_windows = None
+        self.end_ns = None
+        self.clock_ns = -1                               # last published /clock
+        self.deadline_k = 0                              # next window whose deadline to check
+        self.t_wait = self.wall_now()
+        self.t_log = -math.inf
+        self.t_start = None
+        self.t_progress = None
+        self.t_end = None
+        self.t_windows = []                              # wall time each window completed
+        self.wall_timer(0.05, self.tick)
+        self.get_logger().info(f"coordinator ({self.mode}) waiting for "
+                               f"{', '.join(self.participants)}")
+
+    # --- status --------------------------------------------------------------------------
+    def status_extra(self) -> dict:
+        if self.n_windows is None:
+            return {"mode": self.mode}
+        return {"mode": self.mode, "rate": self.rate, "windows": self.n_windows,
+                "window_ns": self.window_ns, "end_ns": self.end_ns}
+
+    def diagnostic_values(self) -> dict:
+        values = {"mode": self.mode, "sim_time": max(self.clock_ns, 0) * 1e-9,
+                  "windows_done": min(self.delivered.values())}
+        values.update({f"late.{b}": self.counts[f"late.{b}"] for b in BLOCK_NAMES})
+        if self.t_start is not None and self.clock_ns > 0:
+            elapsed = (self.t_end or self.wall_now()) - self.t_start
+            values["x_real_time"] = round(self.clock_ns * 1e-9 / max(elapsed, 1e-9), 2)
+        return values
+
+    @guarded
+    def on_participant(self, msg: KeyValue) -> None:
+        if msg.key in self.participants:
+            self.statuses[msg.key] = json.loads(msg.value)
+
+    # --- start-up ------------------------------------------------------------------------
+    def start_problems(self) -> list:
+        """What still prevents the start (empty list: ready)."""
+        missing = [p for p in self.participants if p not in self.statuses]
+        if missing:
+            return [f"{', '.join(missing)} not up"]
+        expected = Counter(self.readers())
+        for status in self.statuses.values():
+            expected.update(status.get("readers", {}))
+        problems = []
+        writers = [(p, s.get("matched", {})) for p, s in self.statuses.items()]
+        writers.append((COORDINATOR, self.matched()))
+        for name, matched in writers:
+            for topic, count in matched.items():
+                if count < expected[topic]:
+                    problems.append(f"{name}: {topic} matched {count}/{expected[topic]} readers")
+        return problems
+
+    def window_of_blocks(self) -> int:
+        """The common window [ns] of the blocks, or ConfigError if they differ."""
+        windows = {b: window_ns(self.statuses[b]["n"], self.statuses[b]["dt"])
+                   for b in BLOCK_NAMES}
+        if len(set(windows.values())) != 1:
+            raise ConfigError("blocks use different windows: " + ", ".join(
+                f"{b} {w * 1e-9:g} s" for b, w in windows.items()))
+        return next(iter(windows.values()))
+
+    def start(self) -> None:
+        self.window_ns = self.window_of_blocks()
+        self.n_windows = max(1, int(round(self.duration * 1e9 / self.window_ns)))
+        self.end_ns = self.n_windows * self.window_ns
+        self.publish_clock(0)
+        self.state = "running"
+        self.publish_status(force=True)
+        self.t_start = self.t_progress = self.wall_now()
+        self.get_logger().info(
+            f"all participants matched after {self.t_start - self.t_wait:.2f} s: running "
+            f"{self.n_windows} windows of {self.window_ns * 1e-9:g} s ({self.mode}"
+            + (f", rate {self.rate:g}" if self.mode == "realtime" else "") + ")")
+
+    # --- running -------------------------------------------------------------------------
+    def publish_clock(self, ns: int) -> None:
+        if ns > self.clock_ns:
+            self.clock_ns = ns
+            self.clock_pub.publish(Clock(clock=time_msg(ns)))
+
+    @guarded
+    def on_window(self, block: str, offset: int, raw: bytes) -> None:
+        k = cdr_window_index(raw) - offset
+        if k < 0:
+            return                                       # the process's initial output
+        if k != self.delivered[block]:
+            self.report("protocol", f"{block} delivered window {k}, expected "
+                                    f"{self.delivered[block]}", DiagnosticStatus.ERROR)
+            return
+        self.delivered[block] = k + 1
+        self.t_progress = self.wall_now()
+        if k in self.late[block]:
+            self.late[block].discard(k)
+            lateness = (self.clock_ns - (k + 1) * self.window_ns) * 1e-9
+            self.report("late_delivered", f"{block} window {k} delivered {lateness:.3f} s "
+                                          f"(sim) after its deadline", DiagnosticStatus.WARN)
+        if self.state != "running":
+            return
+        done = min(self.delivered.values())
+        if done > len(self.t_windows):
+            self.t_windows.append(self.t_progress)
+        if self.mode == "lockstep":
+            self.publish_clock(min(done, self.n_windows) * self.window_ns)
+        self.check_end()
+
+    def realtime_clock(self) -> None:
+        sim = int((self.wall_now() - self.t_start) * self.rate * 1e9)
+        sim = min(sim, self.end_ns)
+        while self.deadline_k < self.n_windows and \
+                (self.deadline_k + 1) * self.window_ns <= sim:
+            k = self.deadline_k
+            for b in BLOCK_NAMES:
+                if self.delivered[b] <= k:
+                    self.late[b].add(k)
+                    self.counts[f"late.{b}"] += 1
+                    self.report("late", f"{b} window {k} not delivered by its deadline "
+                                        f"t = {(k + 1) * self.window_ns * 1e-9:g} s")
+            self.deadline_k += 1
+        self.publish_clock(sim)
+
+    def check_end(self) -> None:
+        if self.state == "running" and self.clock_ns >= self.end_ns and \
+                min(self.delivered.values()) >= self.n_windows:
+            self.end_run(complete=True)
+
+    def end_run(self, complete: bool) -> None:
+        """The last window is in (or given up): final clock, then 'ending' for the sinks."""
+        self.publish_clock(self.end_ns)
+        self.state = "ending"
+        self.t_end = self.wall_now()
+        self.exit_code = 0 if complete else 4
+        self.publish_status(force=True)
+        wall = self.t_end - self.t_start
+        sim = self.end_ns * 1e-9
+        self.get_logger().info(
+            f"{'done' if complete else 'INCOMPLETE'}: {sim:g} s sim in {wall:.2f} s wall "
+            f"({sim / max(wall, 1e-9):.1f}x real time), late windows: "
+            f"{sum(self.counts[f'late.{b}'] for b in BLOCK_NAMES)}"
+            + self.window_timing())
+        self.publish_diagnostics()
+
+    def not_done(self, names) -> list:
+        return [p for p in names if self.statuses.get(p, {}).get("state") != "done"]
+
+    def window_timing(self) -> str:
+        """Wall time per window: first window, then the median of the others."""
+        t = np.diff([self.t_start] + self.t_windows)
+        if t.size < 2:
+            return ""
+        return (f"; wall per window: first {t[0] * 1e3:.1f} ms, then median "
+                f"{np.median(t[1:]) * 1e3:.1f} ms, max {t[1:].max() * 1e3:.1f} ms")
+
+    @guarded
+    def tick(self) -> None:
+        now = self.wall_now()
+        if self.state == "waiting":
+            problems = self.start_problems()
+            if not problems:
+                self.start()
+            elif self.start_timeout and now - self.t_wait > self.start_timeout:
+                self.get_logger().error("participants did not come up: " + "; ".join(problems))
+                self.exit_code = 3
+                self.finished = True
+            elif now - self.t_log > LOG_PERIOD:
+                self.t_log = now
+                self.get_logger().info("waiting: " + "; ".join(problems))
+        elif self.state == "running":
+            if self.mode == "realtime":
+                self.realtime_clock()
+                self.check_end()
+                if self.state == "running" and self.clock_ns >= self.end_ns:
+                    self.t_end = self.t_end or now
+                    if now - self.t_end > self.drain_timeout:
+                        self.report("missing", "windows never delivered: " + ", ".join(
+                            f"{b} from {self.delivered[b]}" for b in BLOCK_NAMES
+                            if self.delivered[b] < self.n_windows), DiagnosticStatus.ERROR)
+                        self.end_run(complete=False)
+            elif now - self.t_progress > STALL_WARNING:
+                self.t_progress = now
+                k = min(self.delivered.values())
+                waiting = [b for b in BLOCK_NAMES if self.delivered[b] == k]
+                self.report("stall", f"no progress for {STALL_WARNING:g} s: waiting for window "
+                                     f"{k} of {', '.join(waiting)}")
+            if self.state == "running" and now - self.t_log > LOG_PERIOD:
+                self.t_log = now
+                self.publish_diagnostics()
+        elif self.state == "ending":
+            sinks = self.not_done(p for p in self.participants if p not in BLOCK_NAMES)
+            if not sinks or now - self.t_end > DONE_TIMEOUT:
+                if sinks:
+                    self.get_logger().warning(f"no 'done' from {', '.join(sinks)}")
+                self.state = "done"
+                self.t_end = now
+                self.publish_status(force=True)
+        elif self.state == "done" and not self.finished:
+            pending = self.not_done(self.participants)
+            if not pending or now - self.t_end > DONE_TIMEOUT:
+                if pending:
+                    self.get_logger().warning(f"no 'done' from {', '.join(pending)}")
+                code = self.exit_code
+                self.finish()
+                self.exit_code = code
+
+
+def main(argv=None) -> int:
+    return run_node(ClockNode, "copd-twin-clock", argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

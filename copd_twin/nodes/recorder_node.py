@@ -1,0 +1,195 @@
+"""Record every topic of a twin, as raw serialized messages, into a rosbag2 MCAP file.
+
+Topics: the loop signals, every ``<block>/monitor``, ``/clock``, ``diagnostics``,
+``twin_status`` and ``twin_control`` of the twin's namespace. Subscriptions are raw
+(``raw=True``): the CDR bytes go to the bag unchanged. The bag is written with ``rosbags``
+(rosbag2 version 9, storage mcap) and carries the message definitions of copd_twin_msgs
+(registered from their .msg text), so ``rosbags.highlevel.AnyReader`` reads it back with no
+other files.
+
+File layout: while recording, the bag is the rosbag2 directory ``<path>.part/``; its chunks
+are flushed to disk every ``flush_period`` seconds (a crash leaves a partial MCAP there that
+``mcap recover`` can repair). On a clean stop (end of run or a signal) the single MCAP file
+is moved to ``<path>`` (it embeds the rosbag2 metadata) and the directory removed.
+
+Message timestamps are the recorder's sim time (``/clock``) at reception.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import sys
+from pathlib import Path
+
+from diagnostic_msgs.msg import DiagnosticArray, KeyValue
+from rosgraph_msgs.msg import Clock
+
+from ..model.config import ConfigError
+from .common import (CLOCK_TOPIC, CONTROL_TOPIC, DIAGNOSTICS_TOPIC, MSG_PACKAGE, QOS_CLOCK_ALL,
+                     QOS_DIAGNOSTICS, QOS_LOOP, QOS_STATUS_READER, STATUS_TOPIC, TwinNode,
+                     cdr_clock_ns, cdr_window_index, guarded, message_class, ros_type_name,
+                     run_node, window_topics)
+from .parameters import declare_double, declare_string
+
+DRAIN_TIMEOUT = 5.0       # s (wall) after 'done' to wait for the last windows in flight
+
+
+def msg_dir() -> Path:
+    """The .msg files of copd_twin_msgs: installed (share/) or in the source tree (msg/)."""
+    prefixes = [p for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
+    for prefix in prefixes + [sys.prefix]:
+        d = Path(prefix) / "share" / MSG_PACKAGE / "msg"
+        if d.is_dir():
+            return d
+    d = Path(__file__).resolve().parents[2] / "msg"
+    if d.is_dir():
+        return d
+    raise ConfigError(f"no .msg files of {MSG_PACKAGE} found")
+
+
+def make_typestore():
+    """rosbags typestore of ROS 2 Jazzy plus the copd_twin_msgs types."""
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+    store = get_typestore(Stores.ROS2_JAZZY)
+    types = {}
+    for f in sorted(msg_dir().glob("*.msg")):
+        types.update(get_types_from_msg(f.read_text(), ros_type_name(f.stem)))
+    store.register(types)
+    return store
+
+
+class McapBag:
+    """A rosbag2 MCAP bag written with rosbags, ending as the single file ``path``."""
+
+    def __init__(self, path: str):
+        from rosbags.rosbag2 import StoragePlugin, Writer
+        self.path = Path(path)
+        self.part = self.path.with_name(self.path.name + ".part")
+        for p in (self.path, self.part):
+            if p.exists():
+                raise ConfigError(f"{p} exists already, not overwriting")
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.typestore = make_typestore()
+        self.writer = Writer(self.part, version=9, storage_plugin=StoragePlugin.MCAP)
+        self.writer.open()
+        self.closed = False
+
+    def add(self, topic: str, msgtype: str):
+        return self.writer.add_connection(topic, msgtype, typestore=self.typestore)
+
+    def write(self, conn, timestamp: int, raw: bytes) -> None:
+        self.writer.write(conn, timestamp, raw)
+
+    def flush(self) -> None:
+        """Write the pending chunk to disk (rosbags keeps up to 1 MiB in memory otherwise)."""
+        storage = getattr(self.writer, "storage", None)
+        chunk = getattr(storage, "chunk", None)
+        if chunk is not None and chunk.bio.tell() and hasattr(storage, "close_chunk"):
+            storage.close_chunk()
+            storage.bio.flush()
+
+    def close(self) -> None:
+        if self.closed:
+            return
+        self.closed = True
+        self.writer.close()
+        mcaps = list(self.part.glob("*.mcap"))
+        if len(mcaps) == 1:
+            mcaps[0].rename(self.path)
+            shutil.rmtree(self.part)
+
+
+class RecorderNode(TwinNode):
+    def __init__(self):
+        super().__init__("recorder")
+        path = declare_string(self, "path", "", "output file (.mcap)")
+        self.flush_period = declare_double(self, "flush_period", 1.0,
+                                           "wall s between flushes to disk", (0.05, 60.0))
+        if not path:
+            raise ConfigError("parameter path: an output file is required")
+        self.bag = McapBag(path)
+        self.last_index = {}          # resolved window topic -> (last index, index offset)
+        self.last_clock = -1
+        self.last_ts = 0
+        self.written = 0
+        self.drain = None             # (wall time, coordinator status) after 'done'
+        self.clock_topic = None
+        for topic, name, producer, offset in window_topics():
+            self._record(message_class(name), topic, ros_type_name(name), QOS_LOOP,
+                         offset)
+        self._record(Clock, CLOCK_TOPIC, "rosgraph_msgs/msg/Clock", QOS_CLOCK_ALL)
+        self._record(DiagnosticArray, DIAGNOSTICS_TOPIC,
+                     "diagnostic_msgs/msg/DiagnosticArray", QOS_DIAGNOSTICS)
+        for topic in (STATUS_TOPIC, CONTROL_TOPIC):
+            self._record(KeyValue, topic, "diagnostic_msgs/msg/KeyValue", QOS_STATUS_READER)
+        self.follow_coordinator()
+        self.wall_timer(self.flush_period, self.bag.flush)
+        self.wall_timer(0.05, self.check_drain)
+        self.publish_status()
+        self.get_logger().info(f"recording {len(self.bag.writer.connections)} topics "
+                               f"to {self.bag.path}")
+
+    def _record(self, msg_type, topic: str, type_name: str, qos, offset=None) -> None:
+        holder = {}
+        sub = self.create_subscription(
+            msg_type, topic, lambda raw: self.on_raw(holder["conn"], holder["topic"], raw),
+            qos, raw=True)
+        holder["topic"] = sub.topic_name
+        holder["conn"] = self.bag.add(sub.topic_name, type_name)
+        if offset is not None:
+            self.last_index[sub.topic_name] = [-1, offset]
+        elif msg_type is Clock:
+            self.clock_topic = sub.topic_name
+
+    @guarded
+    def on_raw(self, conn, topic: str, raw: bytes) -> None:
+        ts = max(self.get_clock().now().nanoseconds, self.last_ts)
+        self.last_ts = ts
+        self.bag.write(conn, ts, raw)
+        self.written += 1
+        if topic in self.last_index:
+            self.last_index[topic][0] = max(self.last_index[topic][0], cdr_window_index(raw))
+        elif topic == self.clock_topic:
+            self.last_clock = max(self.last_clock, cdr_clock_ns(raw))
+
+    def diagnostic_values(self) -> dict:
+        return {"messages": self.written, "path": str(self.bag.path)}
+
+    def on_ending(self, info: dict) -> None:
+        """Keep recording until the last window of every topic and the final clock are in."""
+        self.drain = self.drain or (self.wall_now(), info)
+
+    on_done = on_ending
+
+    def missing(self, info: dict) -> list:
+        last = int(info["windows"]) - 1
+        out = [t for t, (k, offset) in self.last_index.items() if k < last + offset]
+        if self.last_clock < int(info["end_ns"]):
+            out.append(self.clock_topic)
+        return out
+
+    @guarded
+    def check_drain(self) -> None:
+        if self.drain is None or self.finished:
+            return
+        t0, info = self.drain
+        missing = self.missing(info) if "windows" in info else []
+        if missing and self.wall_now() - t0 < DRAIN_TIMEOUT:
+            return
+        if missing:
+            self.report("incomplete", f"bag lacks the last window of {', '.join(missing)}")
+        self.close()
+        self.get_logger().info(f"wrote {self.written} messages to {self.bag.path}")
+        self.finish()
+
+    def close(self) -> None:
+        self.bag.close()
+
+
+def main(argv=None) -> int:
+    return run_node(RecorderNode, "copd-twin-recorder", argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
