@@ -40,10 +40,10 @@ class Protocol:
 
     @classmethod
     def reduced(cls) -> "Protocol":
-        """Shortened runs (about a tenth) for CI and smoke tests; spirometry and the
+        """Shortened runs (a tenth or less) for CI and smoke tests; spirometry and the
         calibration criteria are kept as they are (they are short already)."""
-        return cls(quick=True, tpss_duration=120.0, tpss_last=40.0, hypoxia_step=60.0,
-                   hypoxia_last=40.0, factorial_duration=100.0, factorial_last=30.0)
+        return cls(quick=True, tpss_duration=80.0, tpss_last=30.0, hypoxia_step=50.0,
+                   hypoxia_last=30.0, factorial_duration=60.0, factorial_last=20.0)
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)

@@ -168,7 +168,7 @@ def add_study_parser(subparsers):
                    help=f"cache folder (default {default_cache_dir()})")
     p.add_argument("--no-cache", action="store_true", help="neither read nor write the cache")
     p.add_argument("--quick", action="store_true",
-                   help="reduced study: runs about a tenth as long (smoke test, CI)")
+                   help="reduced study: runs a tenth as long or less (smoke test, CI)")
     p.add_argument("--preset", action="append", default=None,
                    help="hypoxia: preset(s) to run (repeatable; default healthy)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
