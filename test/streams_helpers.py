@@ -1,0 +1,38 @@
+"""Helpers shared by the stream tests (imported by test_streams*.py; not a pytest plugin)."""
+import math
+import pathlib
+
+import numpy as np
+
+DATA = pathlib.Path(__file__).resolve().parent / "data" / "mimic2_wfdb"
+SHORT = DATA / "s25047-2704-05-04-10-44n.hea"     # 72 samples, SpO2 < 90 % episodes
+LONG = DATA / "s00001-2896-10-10-00-31n.hea"      # 1,936 samples, SpO2 >= 91.9 %
+
+
+def write_bag(path, readings, topic_prefix="", shift=0.0):
+    """Write readings as copd_twin_msgs messages into a rosbag2 MCAP folder (rosbags)."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from copd_twin.streams.sources import typestore
+    from copd_twin.streams.spec import DEVICES
+    store = typestore()
+    T = store.types
+    conns = {}
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        for i, r in enumerate(readings):
+            dev = DEVICES[r.device]
+            name = f"copd_twin_msgs/msg/{dev.message}"
+            if r.device not in conns:
+                conns[r.device] = w.add_connection(f"{topic_prefix}/{dev.topic}", name,
+                                                   typestore=store)
+            t = r.t + shift
+            ns = int(round(t * 1e9)) if math.isfinite(t) and t >= 0 else 0
+            kw = {f: float(r.values.get(f, math.nan)) for f, _ in dev.scalars}
+            kw.update({f: np.asarray(r.values.get(f, ()), dtype=np.float64)
+                       for f, _ in dev.waveforms})
+            if dev.waveforms:
+                kw["sample_period"] = float(r.sample_period)
+            header = T["std_msgs/msg/Header"](
+                stamp=T["builtin_interfaces/msg/Time"](sec=ns // 10**9, nanosec=ns % 10**9),
+                frame_id=r.source)
+            msg = T[name](header=header, **kw)
+            w.write(conns[r.device], i + 1, store.serialize_cdr(msg, name))

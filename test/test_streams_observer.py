@@ -1,0 +1,265 @@
+"""The observer without ROS: a real recording beside the in-process twin, alerts, drive.
+
+The twin is :class:`copd_twin.model.loop.ClosedLoop`, stepped window by window exactly as the
+distributed twin delivers its monitor windows (the process's window k is available once the
+clock reaches t_k); the recording is the MIMIC-II fixture, replayed 60x (one-minute samples
+one sim second apart), as ``copd-twin replay --rate 60`` stamps it.
+"""
+import math
+
+import numpy as np
+import pytest
+
+from streams_helpers import SHORT
+from copd_twin.model.gas_laws import mwc_saturation
+from copd_twin.model.loop import ClosedLoop
+from copd_twin.model.params import Params
+from copd_twin.model.config import load_params
+from copd_twin.model.scenario import Scenario
+from copd_twin.streams.alerts import ACTIVE, CLEARED, RAISED, AlertEngine, load_config
+from copd_twin.streams.drive import GasOverride, MeasuredFiO2
+from copd_twin.streams.observer import HELD, MEASURED, PREDICTION, Observer
+from copd_twin.streams.readings import Reading
+from copd_twin.streams.sources import load_recording
+
+RATE = 60.0
+
+
+def feed_window(observer, loop):
+    """Advance the in-process twin one window and give its monitors to the observer."""
+    t0, dt = loop.t, loop.params.numerics.dt
+    res = loop.step()
+    names = {b: [m[0] for m in loop.blocks[b].monitors] for b in ("process", "actuator")}
+    out = observer.on_window("actuator", t0, dt, names["actuator"], res["monitors"]["actuator"])
+    observer.on_window("blood_gases", t0, dt, ["hco3_sa"],
+                       res["signals"]["blood_gases"]["hco3_sa"][None, :])
+    obs, alerts = observer.on_window("process", t0, dt, names["process"],
+                                     res["monitors"]["process"])
+    return res, obs + out[0], alerts + out[1]
+
+
+def run(observer, readings, duration, loop=None, tick=True):
+    """Twin and readings side by side for ``duration`` s; returns (observations, alerts, trace)."""
+    loop = loop or ClosedLoop()
+    obs, alerts, mons = [], [], []
+    pending = sorted(readings, key=lambda r: r.t)
+    i = 0
+    while loop.t < duration - 1e-9:
+        t0 = loop.t
+        res, o, a = feed_window(observer, loop)
+        obs += o
+        alerts += a
+        mons.append((t0, res["monitors"]))
+        while i < len(pending) and pending[i].t < t0 + 1.0:     # measurements of window k
+            o, a = observer.on_reading(pending[i], clock=pending[i].t)
+            obs += o
+            alerts += a
+            i += 1
+        if tick:
+            alerts += observer.on_tick(t0 + 1.0)
+    return obs, alerts, mons
+
+
+@pytest.fixture(scope="module")
+def replayed():
+    rec = load_recording(SHORT)
+    readings = [Reading(r.t / RATE, r.device, r.values, r.sample_period, r.source)
+                for r in rec.readings]
+    observer = Observer()
+    obs, alerts, mons = run(observer, readings, 110.0)
+    return rec, observer, obs, alerts, mons
+
+
+def monitor_at(mons, block, name, t, dt=1e-3):
+    for t0, m in mons:
+        if t0 <= t < t0 + 1.0:
+            from copd_twin.model import actuator, process
+            mod = {"process": process, "actuator": actuator}[block]
+            j = [x[0] for x in mod.MONITORS].index(name)
+            return m[block][j, int(round((t - t0) / dt))]
+    raise KeyError(t)
+
+
+def test_every_accepted_sample_is_observed_with_its_residual(replayed):
+    rec, observer, obs, _, mons = replayed
+    measured = [o for o in obs if o.status in (MEASURED, HELD)]
+    by_signal = {}
+    for o in measured:
+        by_signal.setdefault(o.signal, []).append(o)
+    # every value the replay publishes is accepted by the observer and observed once
+    assert {s: len(v) for s, v in by_signal.items()} == rec.counts.snapshot()["accepted"]
+    assert observer.counts.snapshot()["accepted"] == rec.counts.snapshot()["accepted"]
+    assert all(o.status == MEASURED for o in measured)       # the twin is a window ahead
+    for o in measured:
+        assert o.residual == pytest.approx(o.measured - o.predicted, nan_ok=True)
+        assert o.t_pred == pytest.approx(o.t, abs=1.1e-3) or o.signal == "respiratory_rate"
+    blood = Params().blood
+    for o in by_signal["spo2"][::7]:         # SpO2 predicted through the MWC saturation curve
+        p_o2 = monitor_at(mons, "process", "p_O2_Sa", o.t_pred)
+        assert o.predicted == pytest.approx(100.0 * mwc_saturation(p_o2, blood))
+        assert o.predicted == pytest.approx(monitor_at(mons, "process", "SaO2", o.t_pred))
+    for o in by_signal["heart_rate"][::7] + by_signal["pulse_rate"][::7]:
+        assert o.predicted == pytest.approx(monitor_at(mons, "actuator", "heart_rate", o.t_pred))
+    rr = [o.predicted for o in by_signal["respiratory_rate"] if o.t > 30]
+    assert 9.0 < np.mean(rr) < 15.0                       # the healthy twin at rest
+
+
+def test_predictions_are_published_every_window(replayed):
+    _, _, obs, _, _ = replayed
+    pred = [o for o in obs if o.status == PREDICTION]
+    per_signal = {}
+    for o in pred:
+        per_signal[o.signal] = per_signal.get(o.signal, 0) + 1
+    assert per_signal["spo2"] == 110 and per_signal["p_pa_mean"] == 110
+    assert all(math.isnan(o.measured) and math.isnan(o.residual) for o in pred)
+    last = {o.signal: o.predicted for o in pred}
+    assert 94 < last["spo2"] < 98 and 35 < last["etco2"] < 45 and 14 < last["p_pa_mean"] < 22
+    assert last["fio2"] == pytest.approx(0.21) and 7.3 < last["ph"] < 7.5
+
+
+def test_spo2_alerts_follow_the_recording(replayed):
+    rec, _, obs, alerts, _ = replayed
+    spo2 = [(o.t, o.measured) for o in obs if o.signal == "spo2" and o.status == MEASURED]
+    low = [a for a in alerts if a.name == "spo2_low"]
+    raised = [a for a in low if a.state == RAISED]
+    cleared = [a for a in low if a.state == CLEARED]
+    # raised on the first sample below 90 % after each clear, cleared at >= 91 %
+    expected_raise, active = [], False
+    for t, v in spo2:
+        if not active and v < 90.0:
+            expected_raise.append(t)
+            active = True
+        elif active and v >= 91.0:
+            active = False
+    assert [a.t for a in raised] == pytest.approx(expected_raise)
+    assert len(raised) == 4 and raised[0].t == pytest.approx(15.0, abs=1e-6)   # minute 15
+    assert raised[0].value == pytest.approx(89.5) and raised[0].severity == 2
+    assert len(cleared) == 4
+    assert all(a.state == ACTIVE for a in low if a not in raised and a not in cleared)
+
+
+def test_stale_streams_after_the_recording_ends(replayed):
+    _, _, obs, alerts, _ = replayed
+    stale = {a.name: a for a in alerts if a.name.startswith("stale_") and a.state == RAISED}
+    assert set(stale) == {"stale_spo2", "stale_heart_rate", "stale_pulse_rate",
+                          "stale_respiratory_rate"}
+    # stale 30 s after the last valid SpO2, at the next check (every second here)
+    last = max(o.t for o in obs if o.signal == "spo2" and o.status == MEASURED)
+    assert stale["stale_spo2"].t == pytest.approx(math.floor(last + 30.0) + 1.0)
+    assert all(not a.name.startswith("missing_") for a in alerts)
+
+
+def test_threshold_alerts_from_a_csv(tmp_path):
+    f = tmp_path / "icu.csv"
+    f.write_text("t,EtCO2,mPAP,FEV1,FVC,PaO2,PaCO2,HCO3,pH\n"
+                 "2,45,18,,,,,,\n4,52,19,,,,,,\n6,48,22,2.1,3.4,62,55,30,7.33\n"
+                 "8,55,25,,,,,,\n")
+    rec = load_recording(f)
+    observer = Observer()
+    _, alerts, _ = run(observer, rec.readings, 12.0, tick=False)
+    got = [(a.name, a.state, a.t) for a in alerts if a.state != ACTIVE]
+    # times from the file's start (t = 2 in the file is 0)
+    assert got == [("etco2_high", RAISED, 2.0), ("etco2_high", CLEARED, 4.0),
+                   ("pulmonary_hypertension", RAISED, 4.0), ("airflow_obstruction", RAISED, 4.0),
+                   ("etco2_high", RAISED, 6.0)]
+    assert observer.counts.accepted["fev1_fvc"] == 1
+
+
+def test_predicted_alerts_and_missing_streams():
+    cfg = load_config()
+    cfg["rules"] = [r for r in cfg["rules"]] + [
+        dict_rule("twin_pulmonary_hypertension", "p_pa_mean", 20.0, source="predicted")]
+    cfg["streams"] = dict(cfg["streams"], expected=["spo2"], missing_after=5.0)
+    observer = Observer(cfg)
+    loop = ClosedLoop(load_params("pulmonary-hypertension"))
+    _, alerts, _ = run(observer, [], 12.0, loop=loop)
+    names = [(a.name, a.state) for a in alerts if a.state != ACTIVE]
+    assert ("twin_pulmonary_hypertension", RAISED) in names
+    assert ("missing_spo2", RAISED) in names
+    first_missing = next(a for a in alerts if a.name == "missing_spo2")
+    assert first_missing.t == pytest.approx(6.0)     # first tick after 5 s
+
+
+def dict_rule(name, signal, limit, **kw):
+    from copd_twin.streams.alerts import Rule
+    return Rule(name, signal, limit, below=False, **kw)
+
+
+def test_held_when_the_measurement_is_ahead_of_the_twin():
+    observer = Observer()
+    loop = ClosedLoop()
+    feed_window(observer, loop)                       # twin at [0, 1) s
+    obs, _ = observer.on_reading(Reading(3.5, "pulse_oximetry", {"spo2": 96.0,
+                                                                 "pulse_rate": math.nan}))
+    (o,) = obs
+    assert o.status == HELD and o.t_pred == pytest.approx(0.999) and math.isfinite(o.predicted)
+
+
+def test_observer_never_raises_on_garbage_windows():
+    observer = Observer()
+    assert observer.on_window("process", 0.0, 1e-3, ["x"], np.zeros((1, 5))) == ([], [])
+    assert observer.on_window("nonsense", 0.0, 1e-3, [], np.zeros(0)) == ([], [])
+    obs, alerts = observer.on_reading(Reading(1.0, "heart_rate", {"heart_rate": 70.0}))
+    assert obs[0].status == HELD and math.isnan(obs[0].predicted)    # no twin yet
+
+
+def test_alert_hold_and_hysteresis():
+    from copd_twin.streams.alerts import Rule
+    eng = AlertEngine([Rule("low", "spo2", 90.0, True, clear_margin=2.0, hold=10.0)])
+    seq = [(0, 89), (5, 88), (10, 89.9), (11, 91), (12, 92), (13, 89)]
+    out = [(t, [a.state for a in eng.on_sample("spo2", t, v)]) for t, v in seq]
+    assert out == [(0, []), (5, []), (10, [RAISED]), (11, []), (12, [CLEARED]), (13, [])]
+
+
+def test_config_errors_name_the_key(tmp_path):
+    from copd_twin.model.config import ConfigError
+    for text, match in [("alerts: {x: {signal: spo2}}", "exactly one of below, above"),
+                        ("alerts: {x: {signal: nope, below: 1}}", "unknown signal"),
+                        ("alerts: {x: {signal: spo2, below: 1, sev: 2}}", "unknown key"),
+                        ("drive: {fio2: sometimes}", "drive.fio2"),
+                        ("streams: {expected: [spo3]}", "unknown signal"),
+                        ("bogus: 1", "unknown key")]:
+        p = tmp_path / "c.yaml"
+        p.write_text(text)
+        with pytest.raises(ConfigError, match=match):
+            load_config(p)
+    p.write_text("alerts: {spo2_low: {signal: spo2, below: 88.0}}\n")
+    rules = {r.name: r for r in load_config(p)["rules"]}
+    assert rules["spo2_low"].limit == 88.0 and "etco2_high" in rules    # merged over defaults
+
+
+# --- drive ------------------------------------------------------------------------------------
+
+def test_measured_fio2_drives_the_process():
+    loop = ClosedLoop()
+    base = loop.scenario
+    fio2 = MeasuredFiO2()
+    proc = loop.blocks["process"]
+    j = [m[0] for m in proc.monitors].index("f_O2_m")
+    seen = []
+    for k in range(6):
+        if k == 2:
+            fio2.add(2.5, 0.40)          # a setting that arrives during window 2 ...
+        proc.scenario = fio2.scenario_for(base, loop.t)
+        res = loop.step()
+        seen.append(res["monitors"]["process"][j])
+    assert np.all(seen[0] == 0.21) and np.all(seen[1] == 0.21)
+    assert seen[2][499] == 0.21 and seen[2][500] == pytest.approx(0.40)   # ... holds from 2.5 s
+    assert np.all(seen[5] == 0.40)
+    assert fio2.scenario_for(base, 100.0).fio2 == ((2.5, 0.40),)
+
+
+def test_measured_blood_gas_drives_the_sensor():
+    loop = ClosedLoop()
+    override = GasOverride(max_hold=2.0)
+    override.add(1.5, {"pao2": 55.0, "paco2": 60.0, "hco3": 30.0, "ph": 7.3})
+    gases = {k: v.copy() for k, v in loop.gases.items()}
+    out, n = override.apply(1.0, 1e-3, gases)
+    assert n == 3 * 500
+    assert np.all(out["p_o2_sa"][500:] == 55.0) and np.all(out["p_o2_sa"][:500] == gases["p_o2_sa"][:500])
+    assert np.all(out["hco3_sa"][500:] == pytest.approx(0.030))
+    assert out["p_o2_b"] is gases["p_o2_b"]                      # brain gases stay simulated
+    sensed, _ = loop.blocks["sensor"].advance(1, {}, out)
+    assert sensed["p_o2_sa_s"][600] == pytest.approx(55.0 * loop.params.sensor.K_O2_s)
+    late, n = override.apply(4.0, 1e-3, gases)                   # after max_hold: simulated
+    assert n == 0 and np.all(late["p_o2_sa"] == gases["p_o2_sa"])
