@@ -1,0 +1,364 @@
+"""Measurement files of the fits: formats, readers and writers.
+
+Both are CSV with one header line of column names; lines starting with ``#`` are comments, and
+a comment ``# key = value`` (or ``# key: value``) carries one metadata number. Extra columns are
+ignored; empty cells and ``nan`` are missing values.
+
+Spirometry (``copd-twin fit spirometry FILE``), one of three layouts, recognised by the header:
+
+=========================  ================================================================
+``time_s,volume_l``        volume-time curve: volume exhaled [L] since time zero, the start
+                           of the forced expiration (the spirometer's back-extrapolated time
+                           zero), t >= 0
+``time_s,lung_volume_l``   absolute lung volume [L] over time (e.g. body plethysmograph),
+                           same time zero; t < 0 holds the deep inspiration (from -boost s)
+                           and may hold quiet breathing before it
+``volume_l,flow_l_s``      expiratory flow-volume curve: volume exhaled [L] and expiratory
+                           flow [L/s], positive out of the lungs; rows in time order, ending
+                           on the end-of-test plateau (FVC = mean of the last 25 rows)
+=========================  ================================================================
+
+Metadata (all optional, absolute lung volumes in L, e.g. from plethysmography or gas dilution):
+``tlc_l``, ``rv_l``, ``frc_l``; ``predicted_fev1_l`` (FEV1 used as 100 % predicted for the GOLD
+grade). Without absolute volumes (tlc/rv/frc or a lung_volume_l column) V_0 is only weakly
+visible to the fit, and the report says so.
+
+Vital signs (``copd-twin fit resting FILE``): ``time_s`` plus any of the columns in
+:data:`VITAL_COLUMNS` (a bare signal name such as ``spo2`` is accepted too), e.g.::
+
+    time_s,spo2_percent,etco2_mmhg,respiratory_rate_per_min,heart_rate_bpm,p_pa_mmhg,fio2
+    0,96,38.5,11.9,64,19.2,0.21
+
+``fio2`` (inspired O2 fraction) defaults to 0.21 throughout; a change in it (a hypoxic
+challenge, supplemental O2) starts a new segment of the recording.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import io
+import math
+from pathlib import Path
+
+import numpy as np
+
+# name in the file -> (canonical signal, unit)
+VITAL_COLUMNS = {
+    "spo2_percent": ("spo2", "%"),
+    "etco2_mmhg": ("etco2", "mmHg"),
+    "respiratory_rate_per_min": ("respiratory_rate", "1/min"),
+    "heart_rate_bpm": ("heart_rate", "1/min"),
+    "p_pa_mmhg": ("p_pa", "mmHg"),
+    "pao2_mmhg": ("pao2", "mmHg"),
+    "paco2_mmhg": ("paco2", "mmHg"),
+    "minute_ventilation_l_min": ("minute_ventilation", "L/min"),
+}
+ALIASES = {"spo2": "spo2", "etco2": "etco2", "respiratory_rate": "respiratory_rate",
+           "rr": "respiratory_rate", "heart_rate": "heart_rate", "hr": "heart_rate",
+           "pulse_rate": "heart_rate", "p_pa": "p_pa", "mpap": "p_pa", "p_pa_mean": "p_pa",
+           "pulmonary_artery_pressure": "p_pa", "pao2": "pao2", "paco2": "paco2",
+           "minute_ventilation": "minute_ventilation"}
+SIGNAL_UNITS = {sig: unit for sig, unit in VITAL_COLUMNS.values()}
+CANONICAL_COLUMN = {sig: col for col, (sig, _) in VITAL_COLUMNS.items()}
+
+SPIRO_META = ("tlc_l", "rv_l", "frc_l", "predicted_fev1_l")
+PLATEAU_ROWS = 25      # flow-volume rows averaged for the FVC (the end-of-test plateau)
+
+
+class DataError(ValueError):
+    """A measurement file that cannot be used; the message names the file and the problem."""
+
+
+def _read_csv(path) -> tuple[list, np.ndarray, dict]:
+    """(column names, float table [rows x cols], metadata) of a commented CSV."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as e:
+        raise DataError(f"{path}: cannot read ({e.strerror})") from None
+    meta, body = {}, []
+    for line in text.splitlines():
+        s = line.strip()
+        if not s:
+            continue
+        if s.startswith("#"):
+            kv = s[1:].replace(":", "=", 1) if "=" not in s else s[1:]
+            if "=" in kv:
+                key, _, value = kv.partition("=")
+                try:
+                    meta[key.strip().lower()] = float(value.strip())
+                except ValueError:
+                    pass
+            continue
+        body.append(line)
+    if not body:
+        raise DataError(f"{path}: no header line")
+    rows = list(csv.reader(io.StringIO("\n".join(body))))
+    names = [c.strip().lower() for c in rows[0]]
+    data = []
+    for i, row in enumerate(rows[1:], start=2):
+        if len(row) != len(names):
+            raise DataError(f"{path}: data line {i} has {len(row)} fields, header has "
+                            f"{len(names)}")
+        vals = []
+        for cell in row:
+            cell = cell.strip()
+            try:
+                vals.append(float(cell) if cell else math.nan)
+            except ValueError:
+                raise DataError(f"{path}: data line {i}: {cell!r} is not a number") from None
+        data.append(vals)
+    if not data:
+        raise DataError(f"{path}: header only, no data")
+    return names, np.array(data, dtype=float), meta
+
+
+# --- spirometry -------------------------------------------------------------------------------
+@dataclasses.dataclass
+class SpirometryData:
+    """A measured forced manoeuvre. Exactly one of the curve layouts is filled in.
+
+    ``t``/``expired``: volume-time (expired volume [L] at t [s] >= 0); ``t``/``lung_volume``:
+    absolute lung volume [L]; ``volume``/``flow``: flow-volume curve. Static volumes [L] may be
+    None.
+    """
+    kind: str                                 # "volume-time", "lung-volume" or "flow-volume"
+    t: np.ndarray | None = None
+    expired: np.ndarray | None = None
+    lung_volume: np.ndarray | None = None
+    volume: np.ndarray | None = None
+    flow: np.ndarray | None = None
+    tlc: float | None = None
+    rv: float | None = None
+    frc: float | None = None
+    predicted_fev1: float | None = None
+    source: str = ""
+
+    def __post_init__(self):
+        self._check()
+
+    def _check(self):
+        where = self.source or "spirometry data"
+        if self.kind in ("volume-time", "lung-volume"):
+            v = self.expired if self.kind == "volume-time" else self.lung_volume
+            ok = np.isfinite(self.t) & np.isfinite(v)
+            self.t, v = self.t[ok], v[ok]
+            order = np.argsort(self.t, kind="stable")
+            self.t, v = self.t[order], v[order]
+            if self.kind == "volume-time":
+                self.expired = v
+            else:
+                self.lung_volume = v
+            if np.sum(self.t >= 0) < 10 or self.t[-1] < 1.0:
+                raise DataError(f"{where}: needs at least 1 s of the forced expiration "
+                                f"(t >= 0, 10 samples or more)")
+        elif self.kind == "flow-volume":
+            ok = np.isfinite(self.volume) & np.isfinite(self.flow)
+            self.volume, self.flow = self.volume[ok], self.flow[ok]   # file (time) order kept
+            if self.volume.size < 10:
+                raise DataError(f"{where}: needs at least 10 flow-volume points")
+        else:
+            raise DataError(f"{where}: unknown kind {self.kind!r}")
+        for name in ("tlc", "rv", "frc", "predicted_fev1"):
+            v = getattr(self, name)
+            if v is not None and not (math.isfinite(v) and v > 0):
+                raise DataError(f"{where}: {name} must be a positive number of litres, got {v}")
+
+    # --- the forced expiration as exhaled volume from time zero -----------------------------
+    def expiration(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """(t >= 0, exhaled volume) for the time layouts, None for a flow-volume curve."""
+        if self.kind == "volume-time":
+            sel = self.t >= 0.0
+            return self.t[sel], self.expired[sel]
+        if self.kind == "lung-volume":
+            sel = self.t >= 0.0
+            v0 = _value_at(self.t, self.lung_volume, 0.0)
+            return self.t[sel], v0 - self.lung_volume[sel]
+        return None
+
+    def fvc_plateau(self) -> float:
+        """FVC of a flow-volume file: mean volume of its last PLATEAU_ROWS rows (the file ends on
+        the end-of-test plateau, rows in time order), or the largest volume if it is short."""
+        if self.volume.size >= 2 * PLATEAU_ROWS:
+            return float(np.mean(self.volume[-PLATEAU_ROWS:]))
+        return float(np.max(self.volume))
+
+    @property
+    def has_absolute_volumes(self) -> bool:
+        return self.kind == "lung-volume" or any(v is not None for v in (self.tlc, self.rv,
+                                                                         self.frc))
+
+    def metrics(self) -> dict:
+        """FVC, FEV1, FEV1/FVC (and PEFR, TLC, RV, FRC when measured) of the recording."""
+        out = {}
+        exp = self.expiration()
+        if exp is not None:
+            t, e = exp
+            fvc = _plateau(t, e)
+            fev1 = _value_at(t, e, 1.0)
+            out.update(fvc_l=fvc, fev1_l=fev1)
+            if self.kind == "lung-volume":
+                out.setdefault("tlc_l", _value_at(self.t, self.lung_volume, 0.0))
+                out.setdefault("rv_l", _value_at(self.t, self.lung_volume, self.t[-1],
+                                                 half=0.25))
+        else:
+            fvc = self.fvc_plateau()
+            out.update(fvc_l=fvc, pefr_l_s=float(np.max(self.flow)))
+            fev1 = fev1_from_flow_volume(self.volume, self.flow)
+            if fev1 is not None:
+                out["fev1_l"] = fev1
+        if "fev1_l" in out and out["fvc_l"] > 0:
+            out["fev1_fvc"] = out["fev1_l"] / out["fvc_l"]
+        for name in ("tlc", "rv", "frc"):
+            v = getattr(self, name)
+            if v is not None:
+                out[f"{name}_l"] = v
+        return out
+
+
+def _value_at(t, v, at, half=0.05) -> float:
+    """Mean of v over |t - at| <= half (noise averaged), or the interpolated value."""
+    sel = np.abs(t - at) <= half + 1e-9
+    if np.sum(sel) >= 3:
+        return float(np.mean(v[sel]))
+    return float(np.interp(at, t, v))
+
+
+def _plateau(t, e) -> float:
+    """FVC: mean exhaled volume over the last 0.5 s (the end-of-test plateau)."""
+    sel = t >= t[-1] - 0.5
+    return float(np.mean(e[sel])) if np.sum(sel) >= 3 else float(np.max(e))
+
+
+def fev1_from_flow_volume(volume, flow) -> float | None:
+    """FEV1 from a flow-volume curve: the volume at which t(V) = integral dV / flow reaches 1 s
+    (rows sorted by volume; flows floored at 0.05 L/s)."""
+    order = np.argsort(volume, kind="stable")
+    v = np.asarray(volume, dtype=float)[order]
+    f = np.maximum(np.asarray(flow, dtype=float)[order], 0.05)
+    if v.size < 3:
+        return None
+    dt = np.diff(v) / (0.5 * (f[1:] + f[:-1]))
+    t = np.concatenate([[0.0], np.cumsum(dt)])
+    if t[-1] < 1.0:
+        return None
+    return float(np.interp(1.0, t, v))
+
+
+def read_spirometry(path) -> SpirometryData:
+    names, table, meta = _read_csv(path)
+    col = {n: i for i, n in enumerate(names)}
+    static = {k[:-2]: meta.get(k) for k in SPIRO_META}
+    kw = dict(tlc=static["tlc"], rv=static["rv"], frc=static["frc"],
+              predicted_fev1=static["predicted_fev1"], source=str(path))
+    if "time_s" in col and "lung_volume_l" in col:
+        return SpirometryData("lung-volume", t=table[:, col["time_s"]],
+                              lung_volume=table[:, col["lung_volume_l"]], **kw)
+    if "time_s" in col and "volume_l" in col:
+        return SpirometryData("volume-time", t=table[:, col["time_s"]],
+                              expired=table[:, col["volume_l"]], **kw)
+    if "volume_l" in col and "flow_l_s" in col:
+        return SpirometryData("flow-volume", volume=table[:, col["volume_l"]],
+                              flow=table[:, col["flow_l_s"]], **kw)
+    raise DataError(f"{path}: header {','.join(names)} is not a spirometry layout; expected "
+                    "time_s,volume_l or time_s,lung_volume_l or volume_l,flow_l_s")
+
+
+def write_spirometry(data: SpirometryData, path, comment: str = "") -> None:
+    lines = [f"# {c}" for c in comment.splitlines()] if comment else []
+    for name in ("tlc", "rv", "frc", "predicted_fev1"):
+        v = getattr(data, name)
+        if v is not None:
+            lines.append(f"# {name}_l = {v:.4f}")
+    if data.kind == "volume-time":
+        lines.append("time_s,volume_l")
+        lines += [f"{a:.3f},{b:.4f}" for a, b in zip(data.t, data.expired)]
+    elif data.kind == "lung-volume":
+        lines.append("time_s,lung_volume_l")
+        lines += [f"{a:.3f},{b:.4f}" for a, b in zip(data.t, data.lung_volume)]
+    else:
+        lines.append("volume_l,flow_l_s")
+        lines += [f"{a:.4f},{b:.4f}" for a, b in zip(data.volume, data.flow)]
+    Path(path).write_text("\n".join(lines) + "\n")
+
+
+# --- vital signs ------------------------------------------------------------------------------
+@dataclasses.dataclass
+class VitalSigns:
+    """Vital-sign streams on a common clock: t [s], signal name -> values (NaN = missing),
+    and the inspired O2 fraction at each sample."""
+    t: np.ndarray
+    signals: dict
+    fio2: np.ndarray
+    source: str = ""
+
+    def __post_init__(self):
+        where = self.source or "vital signs"
+        self.t = np.asarray(self.t, dtype=float)
+        self.fio2 = np.asarray(self.fio2, dtype=float)
+        if self.t.size < 2:
+            raise DataError(f"{where}: needs at least two samples")
+        if np.any(np.diff(self.t) < 0):
+            order = np.argsort(self.t, kind="stable")
+            self.t, self.fio2 = self.t[order], self.fio2[order]
+            self.signals = {k: np.asarray(v, dtype=float)[order] for k, v in self.signals.items()}
+        if not self.signals:
+            raise DataError(f"{where}: no vital-sign column (known: "
+                            f"{', '.join(VITAL_COLUMNS)})")
+        if np.any(~np.isfinite(self.fio2)) or np.any((self.fio2 <= 0) | (self.fio2 > 1)):
+            raise DataError(f"{where}: fio2 must be a fraction in (0, 1] on every row "
+                            "(0.21 = room air)")
+
+    def segments(self, min_duration: float = 60.0) -> list[tuple[float, float, float]]:
+        """(t_start, t_end, fio2) of the runs of constant inspired O2, in time order."""
+        out = []
+        f = np.round(self.fio2, 4)
+        edges = np.flatnonzero(np.diff(f) != 0) + 1
+        starts = np.concatenate([[0], edges])
+        ends = np.concatenate([edges, [f.size]])
+        for a, b in zip(starts, ends):
+            t0 = self.t[a]
+            t1 = self.t[b] if b < f.size else self.t[-1] + np.median(np.diff(self.t))
+            out.append((float(t0), float(t1), float(f[a])))
+        return out
+
+    def window(self, t_from: float, t_to: float) -> "VitalSigns":
+        sel = (self.t >= t_from) & (self.t < t_to)
+        if np.sum(sel) < 2:
+            raise DataError(f"{self.source or 'vital signs'}: fewer than 2 samples in "
+                            f"[{t_from:g}, {t_to:g}) s")
+        return VitalSigns(self.t[sel] - 0.0, {k: v[sel] for k, v in self.signals.items()},
+                          self.fio2[sel], self.source)
+
+
+def read_vital_signs(path) -> VitalSigns:
+    names, table, _ = _read_csv(path)
+    if "time_s" not in names:
+        raise DataError(f"{path}: the first column must be time_s (header: {','.join(names)})")
+    col = {n: i for i, n in enumerate(names)}
+    signals = {}
+    for name, i in col.items():
+        sig = VITAL_COLUMNS[name][0] if name in VITAL_COLUMNS else ALIASES.get(name)
+        if sig is None:
+            continue
+        if sig in signals:
+            raise DataError(f"{path}: two columns give {sig}")
+        signals[sig] = table[:, i]
+    fio2 = table[:, col["fio2"]] if "fio2" in col else np.full(table.shape[0], 0.21)
+    if "fio2" in col and np.nanmax(fio2) > 1.0:
+        raise DataError(f"{path}: fio2 is a fraction (0.21), not a percentage")
+    return VitalSigns(table[:, col["time_s"]], signals, fio2, str(path))
+
+
+def write_vital_signs(vs: VitalSigns, path, comment: str = "") -> None:
+    sigs = list(vs.signals)
+    head = ["time_s"] + [CANONICAL_COLUMN[s] for s in sigs] + ["fio2"]
+    lines = [f"# {c}" for c in comment.splitlines()] if comment else []
+    lines.append(",".join(head))
+    for i, t in enumerate(vs.t):
+        cells = [f"{t:.3f}"] + [("" if not np.isfinite(vs.signals[s][i])
+                                 else f"{vs.signals[s][i]:.3f}") for s in sigs]
+        cells.append(f"{vs.fio2[i]:.4f}")
+        lines.append(",".join(cells))
+    Path(path).write_text("\n".join(lines) + "\n")
