@@ -1,0 +1,12 @@
+"""Personalise the twin: estimate a patient's COPD parameters from measurements.
+
+- :mod:`.spirometry`: airway-resistance severity alpha and the emphysema pair (E_T, V_0) from a
+  forced manoeuvre (volume-time, absolute volume or flow-volume), FEV1/FVC and GOLD grade;
+- :mod:`.resting`: R_pa and the controller gains (H_c, co2_span, o2_gain) from vital signs;
+- :mod:`.online`: the ROS-free estimator that refits as measurements arrive (the ``fit`` node,
+  :mod:`copd_twin.nodes.fit_node`, wraps it);
+- :mod:`.estimation`: least squares, intervals, identifiability, profile likelihood;
+- :mod:`.data`: the CSV formats; :mod:`.synthetic`: recordings made by the twin itself.
+"""
+
+from .data import DataError, read_spirometry, read_vital_signs  # noqa: F401
