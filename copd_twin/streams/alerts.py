@@ -43,8 +43,7 @@ class Rule:
     def text(self, v: float, cleared: bool = False) -> str:
         unit = SIGNALS[self.signal].unit
         op = (">=" if cleared else "<") if self.below else ("<=" if cleared else ">")
-        return f"{'cleared: ' if cleared else ''}{self.signal} {v:.4g} {unit} {op} " \
-               f"{self.limit:g} {unit}"
+        return f"{self.signal} {v:.4g} {unit} {op} {self.limit:g} {unit}"
 
 
 @dataclasses.dataclass
