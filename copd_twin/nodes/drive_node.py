@@ -1,0 +1,111 @@
+"""The drive node: validated measurements in place of simulated inputs (config ``drive:``).
+
+- ``drive.fio2: measured``: each valid FiO2 of ``measured/inspired_o2`` is republished on
+  ``drive/fio2`` (copd_twin_msgs/InspiredOxygen, validated, canonical fraction) for the process
+  node, which turns the settings into its scenario (:class:`copd_twin.streams.drive.MeasuredFiO2`).
+- ``drive.arterial_gases: measured``: the node sits between the process and the sensor: it reads
+  ``blood_gases``, replaces the arterial PaO2, PaCO2, HCO3- by the valid values of
+  ``measured/blood_gas`` where they hold (:class:`copd_twin.streams.drive.GasOverride`) and
+  publishes ``blood_gases_driven``, which the sensor must read instead of ``blood_gases``
+  (``-r blood_gases:=blood_gases_driven`` on the sensor). The node is then a participant of the
+  twin's start-up handshake (it must be in the coordinator's ``participants``), so no window is
+  lost; every window is forwarded, replaced or not, in order.
+
+Rejected measurements are counted per signal and reason on ``diagnostics``.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from copd_twin_msgs.msg import ArterialBloodGas, BloodGases, InspiredOxygen
+
+from ..model.config import ConfigError
+from ..streams import ros
+from ..streams.alerts import load_config
+from ..streams.drive import GAS_FIELDS, GasOverride
+from ..streams.readings import check_reading
+from ..streams.spec import DEVICES, with_overrides
+from ..streams.topics import DRIVE_FIO2_TOPIC, DRIVEN_GASES_TOPIC
+from ..streams.validate import Validator
+from .block_node import to_array
+from .common import QOS_LOOP, TwinNode, guarded, run_node
+from .parameters import declare_string
+
+
+class DriveNode(TwinNode):
+    def __init__(self):
+        super().__init__("drive")
+        path = declare_string(self, "config", "", "streams YAML ('' = config/streams.yaml)")
+        qos = declare_string(self, "qos", "reliable",
+                             "measurement subscriptions: reliable | best_effort")
+        if qos not in ("reliable", "best_effort"):
+            raise ConfigError(f"parameter qos: reliable or best_effort, got {qos!r}")
+        qos_in = ros.QOS_MEASURED if qos == "reliable" else ros.QOS_MEASURED_BEST_EFFORT
+        cfg = load_config(path or None)
+        drive = cfg["drive"]
+        self.validator = Validator(with_overrides(cfg["zero_means_missing"]))
+        self.fio2_mode = drive.get("fio2", "scenario")
+        self.gas_mode = drive.get("arterial_gases", "simulated")
+        self.override = GasOverride(float(drive.get("max_hold", 3600.0)))
+        self.forwarded = 0
+        self.replaced = 0
+        if self.fio2_mode == "measured":
+            self.fio2_pub = self.create_publisher(InspiredOxygen, DRIVE_FIO2_TOPIC,
+                                                  ros.QOS_MEASURED)
+            self.create_subscription(InspiredOxygen, DEVICES["inspired_o2"].topic,
+                                     self.on_fio2, qos_in)
+        if self.gas_mode == "measured":
+            self.gas_pub = self.data_publisher(BloodGases, DRIVEN_GASES_TOPIC)
+            self.create_subscription(ArterialBloodGas, DEVICES["blood_gas"].topic,
+                                     self.on_blood_gas, qos_in)
+            self.create_subscription(BloodGases, "blood_gases", self.on_gases, QOS_LOOP)
+        self.follow_coordinator()
+        self.publish_status()
+        self.get_logger().info(f"drive: fio2 {self.fio2_mode}, arterial gases {self.gas_mode}")
+
+    def now(self) -> float | None:
+        ns = self.get_clock().now().nanoseconds
+        return ns * 1e-9 if ns > 0 else None
+
+    @guarded
+    def on_fio2(self, msg: InspiredOxygen) -> None:
+        r = check_reading(self.validator, ros.msg_to_reading("inspired_o2", msg), self.now())
+        v = r.values.get("fio2", math.nan)
+        if math.isfinite(v):
+            out = InspiredOxygen(header=msg.header, fio2=v)
+            self.fio2_pub.publish(out)
+
+    @guarded
+    def on_blood_gas(self, msg: ArterialBloodGas) -> None:
+        r = check_reading(self.validator, ros.msg_to_reading("blood_gas", msg), self.now())
+        self.override.add(r.t, r.values)
+
+    @guarded
+    def on_gases(self, msg: BloodGases) -> None:
+        w = msg.window
+        gases = {f: np.frombuffer(getattr(msg, f), dtype=np.float64) for f in GAS_FIELDS}
+        out, n = self.override.apply(ros.from_time(w.stamp), w.sample_period, gases)
+        if n:
+            for f in GAS_FIELDS:
+                setattr(msg, f, to_array(out[f]))
+        self.forwarded += 1
+        self.replaced += n
+        self.gas_pub.publish(msg)
+
+    def diagnostic_values(self) -> dict:
+        snap = self.validator.counts.snapshot()
+        values = {"windows_forwarded": self.forwarded, "samples_replaced": self.replaced}
+        values.update({f"{s}.accepted": n for s, n in snap["accepted"].items()})
+        for s, reasons in snap["rejected"].items():
+            values.update({f"{s}.rejected.{k}": n for k, n in reasons.items()})
+        return values
+
+
+def main(argv=None) -> int:
+    return run_node(DriveNode, "copd-twin-drive", argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,154 @@
+"""The ROS side of ``copd-twin replay``: publishes a validated recording on the twin's clock.
+
+See :mod:`copd_twin.streams.replay` for the command and its options; this module holds the
+node (publishers per device, a /clock follower, diagnostics with the file's counts) and the
+pacing loop. ``python -m copd_twin.nodes.replay_node FILE [options]`` is the same command.
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+import time
+
+import rclpy
+from rclpy.duration import Duration
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+from rosgraph_msgs.msg import Clock
+
+from diagnostic_msgs.msg import DiagnosticArray
+
+from ..streams import ros
+from ..streams.topics import DIAGNOSTICS_TOPIC
+from ..streams.validate import diagnostic_statuses
+from .common import QOS_CLOCK, make_executor
+
+POLL = 0.002               # s (wall) between clock checks while waiting for a due reading
+DIAGNOSTICS_EVERY = 1.0    # s (wall)
+ACK_TIMEOUT = 5.0          # s (wall) for the last readings to be acknowledged
+
+
+class ReplayNode(Node):
+    def __init__(self, rec, namespace: str = ""):
+        kw = {"namespace": "/" + namespace.strip("/")} if namespace.strip("/") else {}
+        super().__init__("replay", **kw)
+        self.rec = rec
+        self.sim_now = None                   # latest /clock [s]
+        self.clock_seen_wall = None
+        devices = sorted({r.device for r in rec.readings})
+        self.pubs = {d: self.create_publisher(ros.device_class(d), f"measured/{d}",
+                                              ros.QOS_MEASURED) for d in devices}
+        self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC,
+                                              ros.QOS_DIAGNOSTICS)
+        self.create_subscription(Clock, "/clock", self.on_clock, QOS_CLOCK)
+
+    def on_clock(self, msg: Clock) -> None:
+        t = ros.from_time(msg.clock)
+        if self.sim_now is None or t > self.sim_now:
+            self.clock_seen_wall = time.monotonic()
+        self.sim_now = t if self.sim_now is None else max(self.sim_now, t)
+
+    def publish_diagnostics(self, stamp: float) -> None:
+        statuses = diagnostic_statuses(self.rec.counts, f"replay/{self.rec.source}",
+                                       self.rec.path)
+        if statuses:
+            self.diag_pub.publish(ros.diagnostic_array(statuses, stamp))
+
+    def matched(self) -> bool:
+        return all(p.get_subscription_count() > 0 for p in self.pubs.values())
+
+
+def run_replay(rec, args) -> int:
+    """Publish ``rec`` (a validated Recording) as the options ``args`` say; exit status."""
+    ns = args.namespace.strip("/")
+    ros_args = ["--ros-args", "-r", f"/clock:=/{ns}/clock"] if ns else []
+    stop = []
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda s, f: stop.append(s))
+    rclpy.init(args=[sys.argv[0], *ros_args], signal_handler_options=SignalHandlerOptions.NO)
+    node = None
+    try:
+        node = ReplayNode(rec, ns)
+        ex = make_executor()
+        ex.add_node(node)
+        return _pace(node, ex, args, stop)
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+def _spin_until(ex, node, cond, timeout: float, stop) -> bool:
+    deadline = time.monotonic() + timeout
+    while not cond() and not stop and time.monotonic() < deadline:
+        ex.spin_once(timeout_sec=0.01)
+    return cond()
+
+
+def _pace(node: ReplayNode, ex, args, stop) -> int:
+    log = node.get_logger()
+    use_sim = args.clock != "wall"
+    if use_sim:
+        seen = _spin_until(ex, node, lambda: node.sim_now is not None, args.wait, stop)
+        if not seen and args.clock == "sim":
+            print(f"copd-twin replay: error: no /clock within {args.wait:g} s "
+                  f"(is the twin running in namespace '{args.namespace}'?)", file=sys.stderr)
+            return 3
+        use_sim = seen
+    if not _spin_until(ex, node, node.matched, args.wait, stop):
+        log.warning("not every measurement topic has a subscriber yet: publishing anyway")
+    wall0 = time.monotonic()
+
+    def now() -> float:
+        return node.sim_now if use_sim else (time.monotonic() - wall0) + (args.start or 0.0)
+
+    if args.align == "keep":
+        t0 = node.rec.start
+        due = [t0 + r.t for r in node.rec.readings]
+    else:
+        t0 = now() if args.start is None else args.start
+        due = [t0 + r.t / args.rate for r in node.rec.readings]
+    log.info(f"replaying {len(due)} readings on the {'sim' if use_sim else 'wall'} clock "
+             f"from t = {due[0] if due else t0:.3f} s")
+    node.publish_diagnostics(now())
+    last_diag = time.monotonic()
+    for r, t_due in zip(node.rec.readings, due):
+        while now() < t_due - 1e-9 and not stop:
+            if use_sim and time.monotonic() - (node.clock_seen_wall or wall0) > args.idle_timeout:
+                print(f"copd-twin replay: error: the sim clock stopped at {now():.3f} s "
+                      f"(waiting for {t_due:.3f} s)", file=sys.stderr)
+                return 3
+            wait = POLL if use_sim else min(max(t_due - now(), 0.0), 0.05)
+            ex.spin_once(timeout_sec=wait)
+        if stop:
+            return 128 + stop[0]
+        node.pubs[r.device].publish(ros.reading_to_msg(r, t_due))
+        if time.monotonic() - last_diag > DIAGNOSTICS_EVERY:
+            node.publish_diagnostics(now())
+            last_diag = time.monotonic()
+        ex.spin_once(timeout_sec=0.0)
+    node.publish_diagnostics(now())
+    for p in (*node.pubs.values(), node.diag_pub):
+        p.wait_for_all_acked(Duration(seconds=ACK_TIMEOUT))
+    log.info(f"published {len(due)} readings")
+    return 0
+
+
+def main(argv=None) -> int:
+    """``python -m copd_twin.nodes.replay_node FILE [options]``: the replay command."""
+    import argparse
+    from ..model.config import ConfigError
+    from ..streams.replay import add_replay_parser
+    parser = argparse.ArgumentParser(prog="copd-twin")
+    add_replay_parser(parser.add_subparsers(dest="command", required=True))
+    args = parser.parse_args(["replay", *(sys.argv[1:] if argv is None else argv)])
+    try:
+        return args.func(args)
+    except (ConfigError, ValueError, OSError) as e:
+        print(f"copd-twin replay: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,114 @@
+"""Conversions between the streams' plain values and ROS messages (imports rclpy types).
+
+Only the nodes import this module; everything else in :mod:`copd_twin.streams` is ROS-free.
+"""
+
+from __future__ import annotations
+
+import array
+import math
+
+import numpy as np
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from .readings import Reading
+from .sources import reading_from_message
+from .spec import DEVICES
+
+# Measurements: reliable by default (every valid sample is delivered); a device publishing with
+# the sensor-data profile (best effort) needs the observer's qos parameter set to best_effort.
+QOS_MEASURED = QoSProfile(depth=200, history=HistoryPolicy.KEEP_LAST,
+                          reliability=ReliabilityPolicy.RELIABLE,
+                          durability=DurabilityPolicy.VOLATILE)
+QOS_MEASURED_BEST_EFFORT = QoSProfile(depth=200, history=HistoryPolicy.KEEP_LAST,
+                                      reliability=ReliabilityPolicy.BEST_EFFORT,
+                                      durability=DurabilityPolicy.VOLATILE)
+QOS_OBSERVATION = QOS_MEASURED
+# Alerts: a late subscriber (viz, recorder) still gets the recent transitions.
+QOS_ALERTS = QoSProfile(depth=100, history=HistoryPolicy.KEEP_LAST,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# The twin's monitor windows: reliable like the twin's writers, a bounded queue of our own.
+QOS_MONITOR = QoSProfile(depth=50, history=HistoryPolicy.KEEP_LAST,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE)
+QOS_DIAGNOSTICS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.VOLATILE)
+
+
+def device_class(device: str):
+    import copd_twin_msgs.msg as m
+    return getattr(m, DEVICES[device].message)
+
+
+def to_time(t: float) -> Time:
+    """Seconds -> builtin_interfaces/Time (NaN / negative / huge clamp to the valid range)."""
+    if not math.isfinite(t) or t < 0:
+        t = 0.0
+    ns = min(int(round(t * 1e9)), (2**31 - 1) * 10**9)
+    return Time(sec=ns // 10**9, nanosec=ns % 10**9)
+
+
+def from_time(stamp) -> float:
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+def as_array(values) -> array.array:
+    return array.array("d", np.ascontiguousarray(values, dtype=np.float64).tobytes())
+
+
+def reading_to_msg(r: Reading, stamp: float | None = None):
+    """The device message of reading ``r`` (absent scalars NaN, absent waveforms empty).
+
+    ``stamp`` replaces the reading's time (a replay shifts recordings onto the clock).
+    """
+    dev = DEVICES[r.device]
+    msg = device_class(r.device)()
+    msg.header.stamp = to_time(r.t if stamp is None else stamp)
+    msg.header.frame_id = r.source
+    for f, _ in dev.scalars:
+        setattr(msg, f, float(r.values.get(f, math.nan)))
+    for f, _ in dev.waveforms:
+        setattr(msg, f, as_array(np.asarray(r.values.get(f, ()), dtype=float)))
+    if dev.waveforms:
+        msg.sample_period = float(r.sample_period)
+    return msg
+
+
+def msg_to_reading(device: str, msg) -> Reading:
+    return reading_from_message(device, msg)
+
+
+def observation_msg(o):
+    from copd_twin_msgs.msg import Observation
+    m = Observation()
+    m.header.stamp = to_time(o.t)
+    m.header.frame_id = o.source
+    m.signal, m.unit, m.status = o.signal, o.unit, o.status
+    m.measured, m.predicted, m.residual = float(o.measured), float(o.predicted), float(o.residual)
+    m.prediction_stamp = to_time(o.t_pred)
+    return m
+
+
+def alert_msg(a):
+    from copd_twin_msgs.msg import Alert
+    m = Alert()
+    m.header.stamp = to_time(a.t)
+    m.name, m.signal, m.state, m.severity = a.name, a.signal, a.state, a.severity
+    m.value, m.threshold = float(a.value), float(a.threshold)
+    m.unit, m.text = a.unit, a.text
+    return m
+
+
+def diagnostic_array(statuses: list, stamp: float) -> DiagnosticArray:
+    """DiagnosticArray of :func:`copd_twin.streams.validate.diagnostic_statuses` dicts."""
+    msg = DiagnosticArray()
+    msg.header.stamp = to_time(stamp)
+    for s in statuses:
+        msg.status.append(DiagnosticStatus(
+            level=bytes([int(s["level"])]), name=s["name"], message=s["message"],
+            hardware_id=s.get("hardware_id", ""),
+            values=[KeyValue(key=k, value=v) for k, v in s["values"].items()]))
+    return msg
