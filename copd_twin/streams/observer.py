@@ -99,13 +99,9 @@ class Observer:
 
     def _observe(self, signal: str, t: float, v: float, source: str) -> Obs:
         pred, tp = self.predictor.predict(signal, t)
-        status = HELD if t > self.predictor.latest + self._sample_period() else MEASURED
+        status = MEASURED if self.predictor.reaches(signal, t) else HELD
         return Obs(signal, SIGNALS[signal].unit, status, t, v, float(pred), v - float(pred),
                    float(tp), source)
-
-    def _sample_period(self) -> float:
-        w = self.predictor.windows["process"]
-        return w.dt[-1] if w.dt else 0.0
 
     def on_tick(self, now: float) -> list:
         """Stale / missing stream checks at clock time ``now``; returns alerts."""

@@ -48,6 +48,8 @@ SERIES = {
 }
 PREDICTABLE = ("spo2", "pulse_rate", "heart_rate", "etco2", "respiratory_rate", "co2", "flow",
                "volume", "pao2", "paco2", "hco3", "ph", "p_pa", "p_pa_mean", "fio2")
+# the block whose windows a prediction comes from (default: the process)
+SOURCE = {"pulse_rate": "actuator", "heart_rate": "actuator", "hco3": "blood_gases"}
 RR_BREATHS = 4           # breath intervals averaged for the respiratory rate
 MAX_BREATHS = 64         # breath onsets remembered
 
@@ -162,6 +164,11 @@ class TwinPredictor:
     def latest(self) -> float:
         """Time of the twin's latest process sample (-inf before the first window)."""
         return self.windows["process"].last_time
+
+    def reaches(self, signal: str, t: float) -> bool:
+        """Whether the twin's series that ``signal`` is predicted from extend to time ``t``."""
+        w = self.windows[SOURCE.get(signal, "process")]
+        return bool(w.t0) and t <= w.last_time + w.dt[-1]
 
     def predict(self, signal: str, t: float) -> tuple:
         """(predicted value, time of the twin sample it is from); (NaN, NaN) if none."""
