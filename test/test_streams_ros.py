@@ -1,0 +1,268 @@
+"""Measurement streams over real DDS: a WFDB recording replayed into a running twin, bad live
+input into the observer, and measured blood gases driving the sensor block.
+
+Every ROS process is a subprocess of .venv/bin/python in the clean ``ros_env`` with a namespace
+of its own. The twin is the distributed one (``copd_twin.launch`` or its nodes by hand).
+"""
+import json
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import pytest
+
+from conftest import REPO_ROOT
+from streams_helpers import SHORT
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+LISTENER = os.path.join(HERE, "streams_listener.py")
+
+
+class Procs:
+    """Subprocesses of one test, stopped (SIGINT, then SIGKILL) whatever happens."""
+
+    def __init__(self, python, env):
+        self.python, self.env, self.procs = python, env, []
+
+    def start(self, *args, name=""):
+        p = subprocess.Popen([self.python, *args], env=self.env, cwd=REPO_ROOT,
+                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                             stdin=subprocess.DEVNULL, start_new_session=True)
+        p.name = name or args[0]
+        self.procs.append(p)
+        return p
+
+    def wait(self, p, timeout):
+        try:
+            out, _ = p.communicate(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            self.stop(p)
+            out, _ = p.communicate()
+            pytest.fail(f"{p.name} did not finish within {timeout} s:\n{out[-3000:]}")
+        p.output = out
+        return p.returncode
+
+    def stop(self, p, sig=signal.SIGINT, grace=10.0):
+        if p.poll() is None:
+            os.killpg(p.pid, sig)
+            try:
+                p.wait(grace)
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)
+                p.wait()
+
+    def close(self):
+        for p in self.procs:
+            self.stop(p, grace=5.0)
+            if p.stdout and not p.stdout.closed:
+                p.stdout.close()
+
+
+@pytest.fixture
+def procs(venv_python, ros_env):
+    ps = Procs(venv_python, ros_env)
+    yield ps
+    ps.close()
+
+
+def wait_ready(p, timeout=30.0):
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout:
+        line = p.stdout.readline()
+        if "ready" in line:
+            return
+        if p.poll() is not None:
+            break
+    pytest.fail(f"{p.name} not ready: {p.stdout.read()[-2000:]}")
+
+
+def ns_args(ns):
+    return ["--ros-args", "-r", f"__ns:=/{ns}", "-r", f"/clock:=/{ns}/clock"]
+
+
+def test_replay_wfdb_into_running_twin(procs, tmp_path):
+    """The MIMIC-II record at 60x into a realtime twin: predictions, residuals, SpO2 alerts,
+    every value the replay accepted delivered, counts on diagnostics."""
+    ns = f"ws{os.getpid()}"
+    out = tmp_path / "listened.json"
+    listener = procs.start(LISTENER, ns, str(out), "170", "--until-done", name="listener")
+    wait_ready(listener)
+    observer = procs.start("-m", "copd_twin.nodes.observer_node", *ns_args(ns),
+                           "-p", "exit_with_twin:=true", name="observer")
+    twin = procs.start("-m", "copd_twin.launch", "--duration", "110", "--mode", "realtime",
+                       "--rate", "8", "--namespace", ns, "--no-viz", name="twin")
+    replay = procs.start("-m", "copd_twin.nodes.replay_node", str(SHORT), "--namespace", ns,
+                         "--rate", "60", "--clock", "sim", "--wait", "90", name="replay")
+    assert procs.wait(replay, 150) == 0, replay.output[-3000:]
+    assert procs.wait(twin, 120) == 0, twin.output[-3000:]
+    assert procs.wait(observer, 30) == 0, observer.output[-3000:]
+    assert procs.wait(listener, 30) == 0, listener.output[-3000:]
+    got = json.loads(out.read_text())
+
+    measured = [o for o in got["observations"] if o["status"] in (0, 1)]
+    count = {}
+    for o in measured:
+        count[o["signal"]] = count.get(o["signal"], 0) + 1
+    # every value the replay accepted arrived, was accepted again and observed
+    assert count == {"heart_rate": 44, "pulse_rate": 62, "respiratory_rate": 65, "spo2": 57}
+    diag = got["diagnostics"]
+    assert diag["observer/spo2"]["accepted"] == "57"
+    rdiag = next(v for k, v in diag.items() if k.startswith("replay/") and k.endswith("/spo2"))
+    assert rdiag == {"accepted": "57", "rejected.out_of_range": "4",
+                     "rejected.zero_missing": "11"}
+    for o in measured:
+        if o["signal"] in ("spo2", "heart_rate", "pulse_rate"):
+            assert o["residual"] == pytest.approx(o["measured"] - o["predicted"])
+            # the twin's sample at the measurement's time, or (HELD) its latest, at most one
+            # window behind: the process computes window k once the clock reaches t_k
+            assert o["t"] - 1.0 - 2e-3 < o["t_pred"] <= o["t"] + 1e-3
+            assert (o["status"] == 1) == (o["t_pred"] < o["t"] - 1.5e-3)
+    spo2 = [o for o in measured if o["signal"] == "spo2"]
+    assert all(94.0 < o["predicted"] < 98.0 for o in spo2 if o["t"] > 5)
+    hr = [o["predicted"] for o in measured if o["signal"] == "heart_rate"]
+    assert all(55.0 < v < 75.0 for v in hr)
+    pred = [o for o in got["observations"] if o["status"] == 2]
+    assert {o["signal"] for o in pred} >= {"spo2", "etco2", "p_pa_mean", "respiratory_rate"}
+    raised = [a for a in got["alerts"] if a["name"] == "spo2_low" and a["state"] == 1]
+    assert [round(a["value"], 1) for a in raised] == [89.5, 88.2, 71.1, 88.4]
+    assert any(a["name"] == "stale_spo2" and a["state"] == 1 for a in got["alerts"])
+
+
+PUBLISHER = textwrap.dedent("""
+    import math, sys, time, array
+    import rclpy
+    from rclpy.node import Node
+    from rclpy.duration import Duration
+    from copd_twin_msgs.msg import PulseOximetry, ArterialBloodGas, InspiredOxygen, Capnography
+    from copd_twin.streams import ros
+    ns = sys.argv[1]
+    rclpy.init()
+    node = Node('device', namespace='/' + ns)
+    pubs = {c: node.create_publisher(c, 'measured/' + t, ros.QOS_MEASURED) for c, t in (
+        (PulseOximetry, 'pulse_oximetry'), (ArterialBloodGas, 'blood_gas'),
+        (InspiredOxygen, 'inspired_o2'), (Capnography, 'capnography'))}
+    t0 = time.monotonic()
+    while any(p.get_subscription_count() == 0 for p in pubs.values()):
+        rclpy.spin_once(node, timeout_sec=0.05)
+        assert time.monotonic() - t0 < 30, 'no observer'
+    def stamp(m, t):
+        m.header.stamp = ros.to_time(t)
+        return m
+    nan, inf = math.nan, math.inf
+    for t, s, p in [(1, 97, 70), (2, 0.93, 72), (2, 96, 71), (1.5, 95, 70), (3, inf, -5),
+                    (4, 0, 0), (5, 150, 300), (6, 94, 68)]:
+        pubs[PulseOximetry].publish(stamp(PulseOximetry(spo2=float(s), pulse_rate=float(p)), t))
+    pubs[ArterialBloodGas].publish(stamp(ArterialBloodGas(pao2=9.5, paco2=40.0, hco3=0.026,
+                                                          ph=nan), 10))
+    pubs[InspiredOxygen].publish(stamp(InspiredOxygen(fio2=40.0), 10))
+    c = Capnography(etco2=38.0, respiratory_rate=14.0, sample_period=0.05)
+    c.co2 = array.array('d', [0.0, 10.0, inf, 38.0, nan])
+    pubs[Capnography].publish(stamp(c, 10))
+    for p in pubs.values():
+        p.wait_for_all_acked(Duration(seconds=5))
+    print('published', flush=True)
+""")
+
+
+def test_bad_live_input_is_counted_and_good_input_delivered(procs, tmp_path):
+    ns = f"wb{os.getpid()}"
+    out = tmp_path / "listened.json"
+    listener = procs.start(LISTENER, ns, str(out), "60", name="listener")
+    wait_ready(listener)
+    observer = procs.start("-m", "copd_twin.nodes.observer_node", *ns_args(ns),
+                           name="observer")
+    pub = procs.start("-c", PUBLISHER, ns, name="publisher")
+    assert procs.wait(pub, 60) == 0, pub.output[-3000:]
+    time.sleep(2.5)                              # two diagnostics periods
+    assert observer.poll() is None, "the observer died"
+    procs.stop(listener)
+    procs.stop(observer)
+    got = json.loads(out.read_text())
+    d = got["diagnostics"]
+    assert d["observer/spo2"] == {"accepted": "3", "rejected.duplicate": "1",
+                                  "rejected.inf": "1", "rejected.out_of_order": "1",
+                                  "rejected.out_of_range": "1", "rejected.zero_missing": "1",
+                                  "flagged.unit_converted": "1"}
+    assert d["observer/pulse_rate"] == {"accepted": "3", "rejected.duplicate": "1",
+                                        "rejected.negative": "1", "rejected.out_of_order": "1",
+                                        "rejected.out_of_range": "1",
+                                        "rejected.zero_missing": "1"}
+    assert d["observer/pao2"] == {"accepted": "0", "rejected.out_of_range": "1"}
+    assert d["observer/hco3"] == {"accepted": "1", "flagged.unit_converted": "1"}
+    assert d["observer/ph"] == {"accepted": "0", "rejected.nan": "1"}
+    assert d["observer/co2"] == {"accepted": "3", "rejected.inf": "1", "rejected.nan": "1"}
+    obs = {}
+    for o in got["observations"]:
+        obs.setdefault(o["signal"], []).append(o["measured"])
+    assert obs == {"spo2": [97.0, 93.0, 94.0], "pulse_rate": [70.0, 72.0, 68.0],
+                   "paco2": [40.0], "hco3": [26.0], "fio2": [0.4], "etco2": [38.0],
+                   "respiratory_rate": [14.0], "co2": [38.0]}
+
+
+GAS_PUBLISHER = textwrap.dedent("""
+    import sys, time
+    import rclpy
+    from rclpy.node import Node
+    from rclpy.duration import Duration
+    from copd_twin_msgs.msg import ArterialBloodGas
+    from copd_twin.streams import ros
+    rclpy.init()
+    node = Node('analyser', namespace='/' + sys.argv[1])
+    pub = node.create_publisher(ArterialBloodGas, 'measured/blood_gas', ros.QOS_MEASURED)
+    t0 = time.monotonic()
+    while pub.get_subscription_count() == 0:
+        rclpy.spin_once(node, timeout_sec=0.05)
+        assert time.monotonic() - t0 < 30, 'no drive node'
+    m = ArterialBloodGas(pao2=50.0, paco2=41.0, hco3=25.0, ph=7.4)
+    m.header.stamp = ros.to_time(5.0)
+    pub.publish(m)
+    pub.wait_for_all_acked(Duration(seconds=5))
+""")
+
+
+def test_measured_blood_gas_drives_the_sensor(procs, tmp_path):
+    """drive.arterial_gases: measured: the sensor reads blood_gases_driven; from the ABG's stamp
+    (5 s) the peripheral pO2 signal is K_O2,s x 50 mmHg, and the heart rate goes up."""
+    from copd_twin.model.params import Params
+    ns = f"wd{os.getpid()}"
+    cfg = tmp_path / "streams.yaml"
+    cfg.write_text("drive: {arterial_gases: measured}\n")
+    bag = tmp_path / "run.mcap"
+    drive = procs.start("-m", "copd_twin.nodes.drive_node", *ns_args(ns),
+                        "-p", f"config:={cfg}", name="drive")
+    gas = procs.start("-c", GAS_PUBLISHER, ns, name="analyser")
+    assert procs.wait(gas, 60) == 0, gas.output[-2000:]
+    nodes = [procs.start("-m", f"copd_twin.nodes.{b}_node", *ns_args(ns),
+                         *(["-r", "blood_gases:=blood_gases_driven"] if b == "sensor" else []),
+                         name=b)
+             for b in ("sensor", "controller", "actuator", "process")]
+    rec = procs.start("-m", "copd_twin.nodes.recorder_node", *ns_args(ns), "-p",
+                      f"path:={bag}", name="recorder")
+    clock = procs.start("-m", "copd_twin.nodes.clock_node", *ns_args(ns), "-p",
+                        "duration:=30.0", "-p",
+                        "participants:=[sensor,controller,actuator,process,drive,recorder]",
+                        name="clock")
+    assert procs.wait(clock, 120) == 0, clock.output[-3000:]
+    for p in nodes + [rec, drive]:
+        assert procs.wait(p, 30) == 0, p.output[-3000:]
+    from rosbags.highlevel import AnyReader
+    from copd_twin.streams.sources import typestore
+    import numpy as np
+    store = typestore()
+    sensed, hr = {}, {}
+    with AnyReader([bag], default_typestore=store) as reader:
+        for conn, _, raw in reader.messages():
+            if conn.topic.endswith("/sensed_gases"):
+                m = reader.deserialize(raw, conn.msgtype)
+                sensed[int(m.window.index)] = np.asarray(m.p_o2_sa_s)
+            elif conn.topic.endswith("/drive"):
+                m = reader.deserialize(raw, conn.msgtype)
+                hr[int(m.window.index)] = float(np.mean(m.heart_rate))
+    k = Params().sensor.K_O2_s
+    assert sensed[5] == pytest.approx(k * 50.0)               # from t = 5 s on: measured
+    assert sensed[29] == pytest.approx(k * 50.0)
+    assert np.all(np.abs(sensed[3] - k * 50.0) > 10)          # before: the process's
+    assert hr[29] > hr[4] + 5.0                               # hypoxaemia raises the HR
