@@ -1,0 +1,180 @@
+"""Benchmark of the measurement streams: latency from a published measurement to the twin's
+residual, with the distributed twin running in realtime mode; and the observer's cost per
+reading / per twin window without ROS.
+
+    .venv/bin/python bench/bench_streams.py [--seconds 20] [--hz 20] [--json]
+
+Starts ``copd-twin launch --mode realtime`` and the observer node in a namespace of their own
+(a private ROS_DOMAIN_ID, discovery on this machine), waits until the twin runs, then publishes
+``measured/pulse_oximetry`` at ``--hz`` (stamped with the twin's current sim time) and times each
+one until its ``observer/spo2`` Observation arrives (wall clock, same process). The requirement
+is p99 < 50 ms. Prints the percentiles (and one JSON object with ``--json``); exit status 1 if
+the p99 is over the limit or samples were lost.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+LIMIT_P99_MS = 50.0
+
+
+def ros_free(n: int = 2000) -> dict:
+    """Observer cost without ROS: per reading and per process window (median, µs / ms)."""
+    from copd_twin.model.loop import ClosedLoop
+    from copd_twin.streams.observer import Observer
+    from copd_twin.streams.readings import Reading
+    obs, loop = Observer(), ClosedLoop()
+    names = {b: [m[0] for m in loop.blocks[b].monitors] for b in ("process", "actuator")}
+    win = []
+    for _ in range(20):
+        t0 = loop.t
+        res = loop.step()
+        a = time.perf_counter()
+        obs.on_window("actuator", t0, 1e-3, names["actuator"], res["monitors"]["actuator"])
+        obs.on_window("process", t0, 1e-3, names["process"], res["monitors"]["process"])
+        win.append(time.perf_counter() - a)
+    per = []
+    for i in range(n):
+        r = Reading(19.0 + i * 0.0005, "pulse_oximetry", {"spo2": 96.0, "pulse_rate": 64.0})
+        a = time.perf_counter()
+        obs.on_reading(r, clock=19.5)
+        per.append(time.perf_counter() - a)
+    return {"reading_us_median": float(np.median(per[10:]) * 1e6),
+            "reading_us_p99": float(np.percentile(per[10:], 99) * 1e6),
+            "window_ms_median": float(np.median(win[2:]) * 1e3)}
+
+
+def start(args, env):
+    return subprocess.Popen([sys.executable, *args], env=env, cwd=ROOT, stdin=subprocess.DEVNULL,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)
+
+
+def stop(p):
+    if p.poll() is None:
+        os.killpg(p.pid, signal.SIGINT)
+        try:
+            p.wait(15)
+        except subprocess.TimeoutExpired:
+            os.killpg(p.pid, signal.SIGKILL)
+            p.wait()
+
+
+def measure(seconds: float, hz: float, ns: str) -> dict:
+    import rclpy
+    from rclpy.node import Node
+    from rosgraph_msgs.msg import Clock
+    from copd_twin_msgs.msg import Observation, PulseOximetry
+    from copd_twin.nodes.common import QOS_CLOCK, make_executor
+    from copd_twin.streams import ros
+
+    rclpy.init(args=["bench", "--ros-args", "-r", f"/clock:=/{ns}/clock"])
+    node = Node("bench", namespace=f"/{ns}")
+    sim = [None]
+    sent, lat, status = {}, [], []
+    node.create_subscription(Clock, "/clock", lambda m: sim.__setitem__(0, ros.from_time(m.clock)),
+                             QOS_CLOCK)
+
+    def on_obs(m):
+        if m.status == 2:
+            return
+        key = (m.header.stamp.sec, m.header.stamp.nanosec)
+        t = sent.pop(key, None)
+        if t is not None:
+            lat.append(time.perf_counter() - t)
+            status.append(int(m.status))
+
+    node.create_subscription(Observation, "observer/spo2", on_obs, ros.QOS_OBSERVATION)
+    pub = node.create_publisher(PulseOximetry, "measured/pulse_oximetry", ros.QOS_MEASURED)
+    ex = make_executor()
+    ex.add_node(node)
+    t0 = time.monotonic()
+    while (sim[0] is None or sim[0] < 3.0 or pub.get_subscription_count() == 0):
+        ex.spin_once(timeout_sec=0.01)
+        if time.monotonic() - t0 > 120:
+            raise RuntimeError("the twin did not start within 120 s")
+    n = int(seconds * hz)
+    period = 1.0 / hz
+    next_t = time.perf_counter()
+    for i in range(n):
+        while time.perf_counter() < next_t:
+            ex.spin_once(timeout_sec=max(0.0, min(0.002, next_t - time.perf_counter())))
+        msg = PulseOximetry(spo2=96.0 - (i % 5) * 0.1, pulse_rate=math.nan)
+        msg.header.stamp = ros.to_time(sim[0])
+        key = (msg.header.stamp.sec, msg.header.stamp.nanosec)
+        if key in sent:                       # the clock did not move: one per stamp
+            next_t += period
+            continue
+        sent[key] = time.perf_counter()
+        pub.publish(msg)
+        next_t += period
+    t_end = time.monotonic()
+    while sent and time.monotonic() - t_end < 2.0:
+        ex.spin_once(timeout_sec=0.01)
+    node.destroy_node()
+    rclpy.try_shutdown()
+    a = np.array(lat) * 1e3
+    return {"published": len(lat) + len(sent), "received": len(lat), "lost": len(sent),
+            "held": int(sum(s == 1 for s in status)),
+            "p50_ms": float(np.percentile(a, 50)) if a.size else math.nan,
+            "p90_ms": float(np.percentile(a, 90)) if a.size else math.nan,
+            "p99_ms": float(np.percentile(a, 99)) if a.size else math.nan,
+            "max_ms": float(a.max()) if a.size else math.nan}
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--seconds", type=float, default=20.0, help="measurement publishing time")
+    p.add_argument("--hz", type=float, default=20.0, help="measurements per second")
+    p.add_argument("--json", action="store_true")
+    args = p.parse_args(argv)
+
+    free = ros_free()
+    ns = f"bench{os.getpid()}"
+    env = {"PATH": f"{ROOT / '.venv' / 'bin'}:/usr/bin:/bin", "HOME": os.environ.get("HOME", "/root"),
+           "PYTHONUNBUFFERED": "1", "ROS_DOMAIN_ID": str(int(os.environ.get("BENCH_DOMAIN",
+                                                                             os.getpid() % 80 + 20))),
+           "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
+    duration = args.seconds + 40.0
+    procs = [start(["-m", "copd_twin.nodes.observer_node", "--ros-args", "-r", f"__ns:=/{ns}",
+                    "-r", f"/clock:=/{ns}/clock"], env),
+             start(["-m", "copd_twin.launch", "--mode", "realtime", "--duration", str(duration),
+                    "--namespace", ns, "--no-viz"], env)]
+    try:
+        res = measure(args.seconds, args.hz, ns)
+    finally:
+        for pr in reversed(procs):
+            stop(pr)
+    res.update(free)
+    res["limit_p99_ms"] = LIMIT_P99_MS
+    ok = res["lost"] == 0 and res["p99_ms"] < LIMIT_P99_MS
+    res["ok"] = ok
+    if args.json:
+        print(json.dumps(res))
+    else:
+        print(f"measurement -> residual latency, twin realtime x1, {args.hz:g} Hz for "
+              f"{args.seconds:g} s: {res['received']}/{res['published']} received "
+              f"({res['held']} HELD)")
+        print(f"  p50 {res['p50_ms']:.2f} ms   p90 {res['p90_ms']:.2f} ms   "
+              f"p99 {res['p99_ms']:.2f} ms   max {res['max_ms']:.2f} ms   "
+              f"(limit p99 < {LIMIT_P99_MS:g} ms: {'ok' if ok else 'FAIL'})")
+        print(f"  observer without ROS: {res['reading_us_median']:.0f} us per reading "
+              f"(p99 {res['reading_us_p99']:.0f} us), {res['window_ms_median']:.2f} ms per "
+              f"process window")
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
