@@ -39,7 +39,7 @@ rate), ``stale_after`` the shortest silence that makes a stream stale.
 
 from __future__ import annotations
 
-from typing import Callable, NamedTuple
+from typing import NamedTuple
 
 import numpy as np
 
@@ -52,7 +52,7 @@ class SignalSpec(NamedTuple):
     hi: float
     zero_missing: bool        # 0 means "not measured"
     description: str
-    heuristic: Callable | None = None   # v -> (v', converted mask), on converted values
+    heuristic: tuple | None = None   # (lo, hi, factor): apply_heuristic, on converted values
     waveform: bool = False
     max_past: float = 30.0    # s behind the clock still accepted
     max_future: float = 2.0   # s ahead of the clock still accepted
@@ -60,15 +60,15 @@ class SignalSpec(NamedTuple):
     stale_after: float = 30.0 # s without a valid sample: the stream is stale
 
 
-def _scale_where(lo: float, hi: float, factor: float, open_lo: bool = True):
-    """Heuristic: values in (lo, hi] (or [lo, hi]) were sent in a unit ``factor`` too small."""
-    def heuristic(v: np.ndarray):
-        hit = ((v > lo) if open_lo else (v >= lo)) & (v <= hi)
-        return np.where(hit, v * factor, v), hit
-    return heuristic
+def apply_heuristic(heuristic, v):
+    """(converted values, hit mask) of a heuristic ``(lo, hi, factor)``: a value in (lo, hi]
+    was sent in the wrong unit (a fraction for %, ml for L ...) and is multiplied by factor."""
+    lo, hi, factor = heuristic
+    hit = (v > lo) & (v <= hi)
+    return np.where(hit, v * factor, v), hit
 
 
-_ML = _scale_where(20.0, 10000.0, 1e-3)
+_ML = (20.0, 10000.0, 1e-3)
 
 # Declared unit -> (factor, quantity): canonical = factor * declared. Matched case-insensitively
 # with spaces removed. "pm" is the WFDB spelling of "per minute".
@@ -89,7 +89,7 @@ UNITS = {
 _S = SignalSpec
 SIGNALS = {s.name: s for s in (
     _S("spo2", "%", "saturation", 50.0, 100.0, True, "peripheral O2 saturation",
-       _scale_where(0.0, 1.0, 100.0), stale_after=30.0),
+       (0.0, 1.0, 100.0), stale_after=30.0),
     _S("pulse_rate", "1/min", "rate", 20.0, 250.0, True, "pulse rate (oximeter)"),
     _S("heart_rate", "1/min", "rate", 20.0, 250.0, True, "heart rate (ECG)"),
     _S("respiratory_rate", "1/min", "rate", 1.0, 80.0, True, "respiratory rate"),
@@ -111,14 +111,14 @@ SIGNALS = {s.name: s for s in (
     _S("paco2", "mmHg", "pressure", 10.0, 150.0, True, "arterial pCO2",
        max_past=3600.0, min_gap=np.inf, stale_after=np.inf),
     _S("hco3", "mmol/L", "concentration", 2.0, 60.0, True, "arterial bicarbonate",
-       _scale_where(0.0, 0.2, 1e3), max_past=3600.0, min_gap=np.inf, stale_after=np.inf),
+       (0.0, 0.2, 1e3), max_past=3600.0, min_gap=np.inf, stale_after=np.inf),
     _S("ph", "1", "ph", 6.5, 8.0, True, "arterial pH",
        max_past=3600.0, min_gap=np.inf, stale_after=np.inf),
     _S("p_pa_mean", "mmHg", "pressure", 2.0, 100.0, True, "mean pulmonary artery pressure"),
     _S("p_pa", "mmHg", "pressure", -10.0, 150.0, False, "pulmonary artery pressure waveform",
        waveform=True, min_gap=0.5, stale_after=10.0),
     _S("fio2", "1", "fraction", 0.05, 1.0, True, "inspired O2 fraction (a setting: holds)",
-       _scale_where(1.0, 100.0, 0.01), min_gap=np.inf, stale_after=np.inf),
+       (1.0, 100.0, 0.01), min_gap=np.inf, stale_after=np.inf),
 )}
 del _S
 

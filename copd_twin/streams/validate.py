@@ -26,7 +26,7 @@ import math
 
 import numpy as np
 
-from .spec import SIGNALS, unit_factor
+from .spec import SIGNALS, apply_heuristic, unit_factor
 
 TIME_REASONS = ("bad_time", "time_future", "time_too_old", "out_of_order", "duplicate")
 VALUE_REASONS = ("nan", "inf", "zero_missing", "negative", "out_of_range")
@@ -123,65 +123,111 @@ class Validator:
         twin's clock (None: no clock check); ``zero_missing`` overrides the spec's.
         """
         spec = self.signals[signal]
+        zero_missing = spec.zero_missing if zero_missing is None else zero_missing
+        factor = unit_factor(signal, unit)
+        if np.ndim(t) == 0 and np.ndim(values) == 0:       # live samples: no numpy
+            return self._check_one(signal, spec, float(t), float(values), factor, clock,
+                                   zero_missing)
         t = np.atleast_1d(np.asarray(t, dtype=float))
         v = np.atleast_1d(np.asarray(values, dtype=float)).copy()
         if t.shape != v.shape:
             raise ValueError(f"{signal}: {t.size} times for {v.size} values")
         n = v.size
         reasons = np.full(n, "", dtype=object)
-        flags = [()] * n
-        zero_missing = spec.zero_missing if zero_missing is None else zero_missing
 
-        # value checks that need no order (vectorised)
+        # value checks (vectorised)
         reasons[np.isnan(v)] = "nan"
         reasons[np.isinf(v)] = "inf"
         if zero_missing:
             reasons[(reasons == "") & (v == 0.0)] = "zero_missing"
         with np.errstate(invalid="ignore", over="ignore"):
-            v *= unit_factor(signal, unit)
+            v *= factor
             converted = np.zeros(n, dtype=bool)
             if spec.heuristic is not None:
-                v, converted = spec.heuristic(v)
+                v, converted = apply_heuristic(spec.heuristic, v)
             if spec.lo >= 0.0:
                 reasons[(reasons == "") & (v < 0.0)] = "negative"
             reasons[(reasons == "") & ~((v >= spec.lo) & (v <= spec.hi))] = "out_of_range"
 
-        # time checks, then order and gaps (sequential over the accepted samples)
+        # time checks, then order and gaps (sequential)
         reasons[~np.isfinite(t)] = "bad_time"
         if clock is not None and math.isfinite(clock):
             finite = np.isfinite(t)
             reasons[finite & (t > clock + spec.max_future)] = "time_future"
             reasons[finite & (t < clock - spec.max_past)] = "time_too_old"
         state = self.streams[signal]
+        flags = [()] * n
         for i in range(n):
-            ti = t[i]
-            if reasons[i] in ("bad_time", "time_future", "time_too_old"):
-                continue
-            if ti < state.last_t - TIME_EPS:
-                reasons[i] = "out_of_order"
-                continue
-            if ti <= state.last_t + TIME_EPS:
-                reasons[i] = "duplicate"
-                continue
-            if reasons[i]:
-                continue
-            f = ("unit_converted",) if converted[i] else ()
-            dt = ti - state.last_t
-            if math.isfinite(dt):
-                if (math.isfinite(state.typical) and dt > GAP_FACTOR * state.typical
-                        and dt >= spec.min_gap):
-                    f += ("gap",)
-                else:   # gaps do not teach the stream's rate
-                    state.typical = (dt if not math.isfinite(state.typical) else
-                                     (1 - TYPICAL_WEIGHT) * state.typical + TYPICAL_WEIGHT * dt)
-            flags[i] = f
-            state.last_t = ti
-            state.last_value = float(v[i])
-
+            reasons[i], flags[i] = self._order(state, spec, t[i], float(v[i]), reasons[i],
+                                               bool(converted[i]))
         ok = reasons == ""
         v[~ok] = np.nan
         self._count(signal, reasons, flags)
         return Checked(signal, t, v, ok, list(reasons), flags)
+
+    def _check_one(self, signal, spec, t, v, factor, clock, zero_missing) -> Checked:
+        """:meth:`check` of one sample in plain Python (the same rules, in the same order)."""
+        converted = False
+        if math.isnan(v):
+            reason = "nan"
+        elif math.isinf(v):
+            reason = "inf"
+        elif zero_missing and v == 0.0:
+            reason = "zero_missing"
+        else:
+            v *= factor
+            if spec.heuristic is not None:
+                lo, hi, f = spec.heuristic
+                if lo < v <= hi:
+                    v, converted = v * f, True
+            if spec.lo >= 0.0 and v < 0.0:
+                reason = "negative"
+            elif not spec.lo <= v <= spec.hi:
+                reason = "out_of_range"
+            else:
+                reason = ""
+        if not math.isfinite(t):
+            reason = "bad_time"
+        elif clock is not None and math.isfinite(clock):
+            if t > clock + spec.max_future:
+                reason = "time_future"
+            elif t < clock - spec.max_past:
+                reason = "time_too_old"
+        reason, flags = self._order(self.streams[signal], spec, t, v, reason, converted)
+        c = self.counts
+        if reason:
+            c.reject(signal, reason)
+        else:
+            c.accept(signal)
+            for f in flags:
+                c.flag(signal, f)
+        return Checked(signal, np.array([t]), np.array([math.nan if reason else v]),
+                       np.array([not reason]), [reason], [flags])
+
+    @staticmethod
+    def _order(state, spec, t: float, v: float, reason: str, converted: bool) -> tuple:
+        """(reason, flags) of a sample after its value and clock checks, in stream order;
+        an accepted sample moves the stream on (last time, typical interval)."""
+        if reason in ("bad_time", "time_future", "time_too_old"):
+            return reason, ()
+        if t < state.last_t - TIME_EPS:
+            return "out_of_order", ()
+        if t <= state.last_t + TIME_EPS:
+            return "duplicate", ()
+        if reason:
+            return reason, ()
+        flags = ("unit_converted",) if converted else ()
+        dt = t - state.last_t
+        if math.isfinite(dt):
+            if math.isfinite(state.typical) and dt > GAP_FACTOR * state.typical \
+                    and dt >= spec.min_gap:
+                flags += ("gap",)
+            else:   # gaps do not teach the stream's rate
+                state.typical = (dt if not math.isfinite(state.typical) else
+                                 (1 - TYPICAL_WEIGHT) * state.typical + TYPICAL_WEIGHT * dt)
+        state.last_t = t
+        state.last_value = v
+        return "", flags
 
     def _count(self, signal: str, reasons: np.ndarray, flags: list) -> None:
         c = self.counts
