@@ -3,8 +3,9 @@
 One function, :func:`build_blueprint`, builds every view; each is named and rooted at the entity
 paths of :mod:`.entities` (which mirror the block diagram). Tabs:
 
-- **Overview**: blood gases, SaO2, breathing (volume, airflow), arterial pressure, heart rate,
-  the control loop as a graph with live values, and the event log;
+- **Overview**: pO2 and pCO2 (alveolar, arterial, brain, sensed), SaO2, lung volume, airflow,
+  arterial pressure, heart and respiratory rate, the control loop as a graph with live values,
+  and the event log;
 - **Breathing**: R_p, muscle displacement, pleural and alveolar pressure, lung volume, airflow,
   and per-breath respiratory rate, tidal volume and minute ventilation as slow trends;
 - **Circulation**: systemic and pulmonary pressures, ventricular pressures and volumes, flows,
@@ -30,21 +31,34 @@ from .logger import TIMELINE
 WAVE_WINDOW = 20.0       # s of sim time shown by waveform views
 TREND_WINDOW = 600.0     # s of sim time shown by trend views in live mode
 LOOP_WINDOW = 30.0       # s of flow-volume loop points shown
+# compartments whose pO2 / pCO2 are shown together (entity paths without the /O2, /CO2)
+CLINICAL_GASES = ("process/lungs/alveolar_gases", "process/circulation/arterial_gases",
+                  "process/blood_gases/brain", "sensor/sensed_gases/central")
+ALL_GASES = ("process/lungs/alveolar_gases", "process/lungs/capillary_gases",
+             "process/circulation/arterial_gases", "process/circulation/venous_gases",
+             "process/blood_gases/brain")
+
+
+def _bounds(seconds: float | None):
+    """The last ``seconds`` before the cursor (None: everything up to the cursor)."""
+    start = rrb.TimeRangeBoundary.infinite() if seconds is None else \
+        rrb.TimeRangeBoundary.cursor_relative(seconds=-seconds)
+    return start, rrb.TimeRangeBoundary.cursor_relative()
 
 
 def _range(seconds: float | None):
-    """Visible range: the last ``seconds`` before the cursor (None: the whole time line)."""
-    if seconds is None:
-        return None
-    return rrb.VisibleTimeRange(TIMELINE,
-                                start=rrb.TimeRangeBoundary.cursor_relative(seconds=-seconds),
-                                end=rrb.TimeRangeBoundary.cursor_relative())
+    """Visible (queried) range of a view: see :func:`_bounds`."""
+    start, end = _bounds(seconds)
+    return rrb.VisibleTimeRange(TIMELINE, start=start, end=end)
 
 
 def _plot(name: str, contents, seconds):
+    """A time-series view that shows (and scrolls its x axis over) the last ``seconds``."""
     contents = [contents] if isinstance(contents, str) else list(contents)
+    start, end = _bounds(seconds)
     return rrb.TimeSeriesView(name=name, origin="/", contents=contents,
                               time_ranges=_range(seconds),
+                              axis_x=rrb.TimeAxis(view_range=rrb.TimeRange(start=start, end=end)),
                               plot_legend=rrb.PlotLegend(corner="LeftTop", visible=True))
 
 
@@ -72,25 +86,26 @@ def build_blueprint(live: bool = True, wave_window: float = WAVE_WINDOW,
     def events():
         return rrb.TextLogView(name="Events, alerts, diagnostics", origin=EVENTS)
 
-    gases = tr("Blood gases pO2 / pCO2 [mmHg]", "process/lungs/alveolar_gases",
-               "process/circulation/arterial_gases", "process/blood_gases/brain",
-               "sensor/sensed_gases/central")
+    def gas(gas_name, compartments, seconds):
+        return _plot(f"p{gas_name} [mmHg]", [f"{c}/{gas_name}" for c in compartments], seconds)
 
     def sao2_plot():
         return tr("SaO2 [%]", "process/circulation/saturation")
+
     flow_volume = rrb.Spatial2DView(
         name="Flow-volume loop (spirogram)", origin=FLOW_VOLUME,
         time_ranges=_range(LOOP_WINDOW),
         visual_bounds=rrb.VisualBounds2D(x_range=[-8.5, 0.5], y_range=[-9.0, 7.0]))
 
     overview = rrb.Grid(
-        gases, sao2_plot(),
+        gas("O2", CLINICAL_GASES, trend), gas("CO2", CLINICAL_GASES, trend), sao2_plot(),
         w("Lung volume [L]", "process/lungs/volume"),
         w("Airflow [L/s]", "process/lungs/airflow"),
         w("Arterial pressure [mmHg]", "process/circulation/systemic_pressure"),
-        tr("Heart rate [1/min]", "controller/drive/heart_rate"),
+        tr("Heart rate, respiratory rate [1/min]", "controller/drive/heart_rate",
+           "process/lungs/per_breath/respiratory_rate"),
         graph(), events(),
-        grid_columns=2, name="Overview")
+        grid_columns=3, name="Overview")
     breathing = rrb.Vertical(
         w("Phrenic drive R_p [1]", "controller/drive/phrenic", "actuator/muscle/phrenic_applied"),
         w("Respiratory muscle displacement x_m [m]", "actuator/muscle/displacement"),
@@ -117,14 +132,11 @@ def build_blueprint(live: bool = True, wave_window: float = WAVE_WINDOW,
                "process/circulation/per_window/arterial_pressure")),
         name="Circulation")
     blood = rrb.Grid(
-        tr("Alveolar [mmHg]", "process/lungs/alveolar_gases"),
-        tr("Capillary [mmHg]", "process/lungs/capillary_gases"),
-        tr("Arterial (after the transport delay) [mmHg]", "process/circulation/arterial_gases",
-           "process/blood_gases/arterial"),
-        tr("Brain [mmHg]", "process/blood_gases/brain"),
-        tr("Sensed (chemoreceptors) [mmHg]", "sensor/sensed_gases/central",
-           "sensor/sensed_gases/peripheral"),
-        tr("Mixed venous [mmHg]", "process/circulation/venous_gases"),
+        gas("O2", ALL_GASES, trend), gas("CO2", ALL_GASES, trend),
+        _plot("Sensed pO2 (chemoreceptor inputs) [mmHg]",
+              ["sensor/sensed_gases/central/O2", "sensor/sensed_gases/peripheral/O2"], trend),
+        _plot("Sensed pCO2 (chemoreceptor inputs) [mmHg]",
+              ["sensor/sensed_gases/central/CO2", "sensor/sensed_gases/peripheral/CO2"], trend),
         sao2_plot(),
         tr("Bicarbonate [mol/L]", "process/blood_gases/bicarbonate",
            "sensor/sensed_gases/bicarbonate"),
@@ -140,8 +152,7 @@ def build_blueprint(live: bool = True, wave_window: float = WAVE_WINDOW,
         column_shares=[3, 2], name="Spirometry")
     blocks = rrb.Tabs(
         rrb.Vertical(
-            w("Sensed gases [mmHg]", "sensor/sensed_gases/central",
-              "sensor/sensed_gases/peripheral"), name="sensor"),
+            w("Sensed gases [mmHg]", "sensor/sensed_gases/**"), name="sensor"),
         rrb.Vertical(
             w("Drive R_p [1]", "controller/drive/phrenic"),
             w("Oscillator A, h_p [1]", "controller/oscillator"),

@@ -12,6 +12,9 @@ multi-series ``Scalars`` entity): one ``send_columns`` call then carries them al
 keeps logging cheap (the cost is per entity and row, hardly per series). Names and units come
 from the model (never repeated here); every series is labelled ``"name [unit]"``.
 
+Partial pressures are one entity per gas (``.../O2``, ``.../CO2``), so that pO2 and pCO2 of
+every compartment can be shown in views of their own.
+
 Each entity has a *tier*: ``wave`` series (pressures, volumes, flows, drives) are logged at the
 display rate (``rate_hz``, default 100 Hz), ``trend`` series (gases, saturation, slow controller
 states) at the trend rate (default 10 Hz). Entities of values computed in the viz layer (per
@@ -52,8 +55,10 @@ _LAYOUT = (
     ("process/lungs/alveolar_pressure", "process", ("P_A",), WAVE),
     ("process/lungs/volume", "process", ("V_A",), WAVE),
     ("process/lungs/airflow", "process", ("airflow",), WAVE),
-    ("process/lungs/alveolar_gases", "process", ("p_O2_al", "p_CO2_al"), TREND),
-    ("process/lungs/capillary_gases", "process", ("p_O2_cap", "p_CO2_cap"), TREND),
+    ("process/lungs/alveolar_gases/O2", "process", ("p_O2_al",), TREND),
+    ("process/lungs/alveolar_gases/CO2", "process", ("p_CO2_al",), TREND),
+    ("process/lungs/capillary_gases/O2", "process", ("p_O2_cap",), TREND),
+    ("process/lungs/capillary_gases/CO2", "process", ("p_CO2_cap",), TREND),
     ("process/lungs/inspired_o2", "process", ("f_O2_m",), TREND),
     # process: circulation (monitors)
     ("process/circulation/systemic_pressure", "process", ("P_sa", "P_sv"), WAVE),
@@ -61,17 +66,23 @@ _LAYOUT = (
     ("process/circulation/ventricular_pressure", "process", ("P_lv", "P_rv"), WAVE),
     ("process/circulation/ventricular_volume", "process", ("V_lv", "V_rv"), WAVE),
     ("process/circulation/flow", "process", ("q_av", "q_sa", "q_pa"), WAVE),
-    ("process/circulation/arterial_gases", "process", ("p_O2_Sa", "p_CO2_Sa"), TREND),
+    ("process/circulation/arterial_gases/O2", "process", ("p_O2_Sa",), TREND),
+    ("process/circulation/arterial_gases/CO2", "process", ("p_CO2_Sa",), TREND),
     ("process/circulation/saturation", "process", ("SaO2",), TREND),
-    ("process/circulation/venous_gases", "process", ("p_O2_v", "p_CO2_v"), TREND),
+    ("process/circulation/venous_gases/O2", "process", ("p_O2_v",), TREND),
+    ("process/circulation/venous_gases/CO2", "process", ("p_CO2_v",), TREND),
     # process output: blood_gases (to the sensor)
-    ("process/blood_gases/arterial", "blood_gases", ("p_o2_sa", "p_co2_sa"), TREND),
-    ("process/blood_gases/brain", "blood_gases", ("p_o2_b", "p_co2_b"), TREND),
+    ("process/blood_gases/arterial/O2", "blood_gases", ("p_o2_sa",), TREND),
+    ("process/blood_gases/arterial/CO2", "blood_gases", ("p_co2_sa",), TREND),
+    ("process/blood_gases/brain/O2", "blood_gases", ("p_o2_b",), TREND),
+    ("process/blood_gases/brain/CO2", "blood_gases", ("p_co2_b",), TREND),
     ("process/blood_gases/bicarbonate", "blood_gases", ("hco3_sa", "hco3_b"), TREND),
     ("process/blood_gases/arterial_delay", "blood_gases", ("arterial_delay",), TREND),
     # sensor output: sensed_gases (to the controller)
-    ("sensor/sensed_gases/central", "sensed_gases", ("p_o2_s", "p_co2_s"), TREND),
-    ("sensor/sensed_gases/peripheral", "sensed_gases", ("p_o2_sa_s", "p_co2_sa_s"), TREND),
+    ("sensor/sensed_gases/central/O2", "sensed_gases", ("p_o2_s",), TREND),
+    ("sensor/sensed_gases/central/CO2", "sensed_gases", ("p_co2_s",), TREND),
+    ("sensor/sensed_gases/peripheral/O2", "sensed_gases", ("p_o2_sa_s",), TREND),
+    ("sensor/sensed_gases/peripheral/CO2", "sensed_gases", ("p_co2_sa_s",), TREND),
     ("sensor/sensed_gases/bicarbonate", "sensed_gases", ("hco3_s",), TREND),
     # controller output: drive (to the actuator), and its monitors
     ("controller/drive/phrenic", "drive", ("r_p",), WAVE),

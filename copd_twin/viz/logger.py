@@ -40,8 +40,6 @@ TREND_RATE_HZ = 5.0      # display rate of slow series
 FLUSH_PERIOD = 0.25      # s of wall time between flushes
 RTF_PATH = "clock/real_time_factor"
 
-O2_COLOR, CO2_COLOR = (220, 50, 47), (38, 139, 210)
-LEFT_COLOR, RIGHT_COLOR = (203, 75, 22), (42, 161, 152)
 # control-loop graph: node positions as in the diagram of copd_twin.model.signals
 NODES = ("process", "sensor", "controller", "actuator")
 NODE_POSITIONS = ((0.0, 0.0), (260.0, 0.0), (520.0, 0.0), (260.0, 160.0))
@@ -58,16 +56,22 @@ EDGES = (("process", "sensor"), ("sensor", "controller"), ("controller", "actuat
          ("actuator", "process"))
 
 
-def _color(name: str):
-    low = name.lower()
-    if "co2" in low:
-        return CO2_COLOR
-    if "o2" in low:
-        return O2_COLOR
-    if low.endswith("lv") or low.endswith("_sa") or low == "p_sa":
-        return LEFT_COLOR
-    if low.endswith("rv") or low.endswith("_pa") or low == "p_pa":
-        return RIGHT_COLOR
+# one colour per compartment, the same for its pO2 and pCO2 (views show one gas each)
+COMPARTMENT_COLORS = {
+    "alveolar_gases": (0, 150, 60), "capillary_gases": (120, 190, 40),
+    "arterial_gases": (220, 40, 40), "arterial": (255, 140, 110),
+    "venous_gases": (40, 90, 220), "brain": (150, 60, 200),
+    "central": (240, 150, 0), "peripheral": (170, 110, 40),
+}
+PAIR_COLORS = ((200, 60, 60), (50, 110, 210), (60, 160, 90))   # series 1, 2, 3 of an entity
+
+
+def _colors(e: Entity):
+    parts = e.path.split("/")
+    if parts[-1] in ("O2", "CO2") and parts[-2] in COMPARTMENT_COLORS:
+        return [COMPARTMENT_COLORS[parts[-2]]]
+    if 1 < len(e.names) <= len(PAIR_COLORS):
+        return list(PAIR_COLORS[:len(e.names)])
     return None
 
 
@@ -142,8 +146,10 @@ class TwinLogger:
             rr.log(d.path, rr.SeriesLines(names=list(d.labels)), static=True, recording=rec)
         rr.log(RTF_PATH, rr.SeriesLines(names=["real-time factor [sim s / wall s]"]),
                static=True, recording=rec)
-        rr.log(CONTROL_LOOP, rr.GraphNodes(list(NODES), positions=list(NODE_POSITIONS),
-                                           labels=list(NODES)), static=True, recording=rec)
+        # static ids and positions; the labels (live values) are temporal (a static label
+        # would hide them)
+        rr.log(CONTROL_LOOP, rr.GraphNodes(list(NODES), positions=list(NODE_POSITIONS)),
+               static=True, recording=rec)
         rr.log(CONTROL_LOOP, rr.GraphEdges(list(EDGES), graph_type="directed"), static=True,
                recording=rec)
         # flow-volume axes: x = -V_A (the lung empties to the right), y = airflow (down)
@@ -172,9 +178,8 @@ class TwinLogger:
         self._static_sent = True
 
     def _series_style(self, e: Entity) -> None:
-        colors = [_color(n) for n in e.names]
-        kw = {"colors": colors} if all(c is not None for c in colors) and \
-            len(set(colors)) == len(colors) else {}
+        colors = _colors(e)
+        kw = {"colors": colors} if colors else {}
         rr.log(e.path, rr.SeriesLines(names=list(e.labels), **kw), static=True, recording=self.rec)
 
     # --- windows ---------------------------------------------------------------------------
