@@ -1,0 +1,202 @@
+"""The Rerun bridge of a twin: subscribes to every twin topic and logs it to Rerun.
+
+A participant of the run (status handshake of :mod:`.common`) that only reads: the loop
+signals and every ``<block>/monitor`` (QoS as the writers: reliable, KEEP_ALL), ``diagnostics``,
+``twin_status``, ``/clock`` and, where their message types exist, the measurement streams
+(``measured/<stream>``), the observer's ``alerts`` and ``observer/<signal>`` (best effort,
+which matches any writer). Everything is handed to :class:`copd_twin.viz.logger.TwinLogger`
+(no Rerun calls here); it buffers windows and a wall-time timer flushes them.
+
+Parameters: ``rerun_connect`` (gRPC URL of a running viewer or server, e.g. the one
+``copd-twin launch`` starts on 127.0.0.1), ``rerun_save`` (an .rrd file), ``serve`` (start a
+127.0.0.1-only viewer of its own and print its URL), ``rate_hz`` / ``trend_rate_hz`` (display
+rates), ``flush_period`` (wall s), ``scenario_file`` (its schedule goes to the event log).
+At the end of the run it waits (like the recorder) for the last window of every topic, flushes
+and reports ``done``.
+"""
+
+from __future__ import annotations
+
+import time
+
+from diagnostic_msgs.msg import DiagnosticArray, KeyValue
+from rcl_interfaces.msg import ParameterType
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+
+from ..model.config import ConfigError, load_scenario
+from .common import (CLOCK_TOPIC, DIAGNOSTICS_TOPIC, MSG_PACKAGE, QOS_CLOCK, QOS_DIAGNOSTICS,
+                     QOS_LOOP, QOS_STATUS_READER, STATUS_TOPIC, TwinNode, guarded,
+                     message_class, run_node, window_topics)
+from .parameters import declare, declare_double, declare_string
+
+DRAIN_TIMEOUT = 5.0       # s (wall) after 'done' to wait for the last windows in flight
+QOS_ANY = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT,
+                     history=HistoryPolicy.KEEP_LAST)
+
+
+class VizNode(TwinNode):
+    def __init__(self):
+        super().__init__("viz")
+        import rerun as rr
+        from ..viz import messages
+        from ..viz.blueprint import build_blueprint
+        from ..viz.logger import FLUSH_PERIOD, RATE_HZ, TREND_RATE_HZ, TwinLogger
+        from ..viz.server import GRPC_PORT, WEB_PORT, ViewerServer
+        self.messages = messages
+        connect = declare_string(self, "rerun_connect", "",
+                                 "gRPC URL of a Rerun viewer / server to send to "
+                                 "(rerun+http://127.0.0.1:9876/proxy)")
+        save = declare_string(self, "rerun_save", "", "write the recording to this .rrd file")
+        serve = declare(self, "serve", False, "start a viewer of its own on 127.0.0.1 and "
+                        "print its URL (also when neither rerun_connect nor rerun_save is "
+                        "set)", ParameterType.PARAMETER_BOOL)
+        grpc_port = int(declare_double(self, "rerun_port", GRPC_PORT,
+                                       "serve: gRPC port", (1.0, 65535.0)))
+        web_port = int(declare_double(self, "rerun_web_port", WEB_PORT,
+                                      "serve: web viewer port", (1.0, 65535.0)))
+        rate = declare_double(self, "rate_hz", RATE_HZ, "display rate of waveforms "
+                              "(0: every sample)", (0.0, 1e6))
+        trend = declare_double(self, "trend_rate_hz", TREND_RATE_HZ, "display rate of slow "
+                               "series (0: every sample)", (0.0, 1e6))
+        flush = declare_double(self, "flush_period", FLUSH_PERIOD,
+                               "wall s between sends to Rerun", (0.01, 60.0))
+        scenario_file = declare_string(self, "scenario_file", "", "scenario name or YAML "
+                                       "(its schedule goes to the event log)")
+        declare_string(self, "preset", "healthy", "parameter preset of the twin (unused)")
+        scenario = load_scenario(scenario_file or None)
+        self.server = self.log = None
+        if not (connect or save):
+            serve = True               # nothing else to send to: serve a viewer of its own
+        if serve and not connect:
+            from ..viz.server import port_open
+            if port_open(grpc_port) or port_open(web_port):
+                grpc_port = web_port = 0          # the defaults are taken: any free ports
+            self.server = ViewerServer(grpc_port, web_port).start()
+            connect = self.server.grpc_url
+            self.get_logger().info(f"Rerun web viewer: {self.server.web_url}")
+        sinks = ([rr.GrpcSink(connect)] if connect else []) + \
+            ([rr.FileSink(save)] if save else [])
+        self.rec = rr.RecordingStream("copd_twin")
+        rr.set_sinks(*sinks, recording=self.rec)
+        rr.send_blueprint(build_blueprint(live=True), recording=self.rec)
+        self.log = TwinLogger(self.rec, rate_hz=rate, trend_rate_hz=trend,
+                              flush_period=flush)
+        self.log.send_static()
+        self.log.log_scenario(scenario)
+
+        self.last_index = {}           # resolved window topic -> [last index, index offset]
+        for topic, name, _producer, offset in window_topics():
+            kind, key = messages.classify(topic)
+            track = [-1, offset]
+            sub = self.create_subscription(message_class(name), topic,
+                                           self._handler(kind, key, track=track), QOS_LOOP)
+            self.last_index[sub.topic_name] = track
+        self.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC,
+                                 self._handler("diagnostics", "diagnostics"), QOS_DIAGNOSTICS)
+        self.create_subscription(KeyValue, STATUS_TOPIC, self.on_status, QOS_STATUS_READER)
+        self.create_subscription(Clock, CLOCK_TOPIC, self.on_clock, QOS_CLOCK)
+        self._extra_subscriptions()
+        self.follow_coordinator()
+        self.wall_timer(flush, self.on_flush)
+        self.wall_timer(0.05, self.check_drain)
+        self.drain = None
+        self.received = 0
+        self.sim_time = 0.0
+        self.publish_status()
+        self.get_logger().info("logging to " + ", ".join(
+            ([f"viewer {connect}"] if connect else []) + ([f"file {save}"] if save else [])))
+
+    def _extra_subscriptions(self) -> None:
+        """Measurement streams, observer alerts and observations, where the types exist."""
+        import importlib
+        try:
+            msgs = importlib.import_module(f"{MSG_PACKAGE}.msg")
+        except ImportError:
+            return
+        from .recorder_node import msg_dir
+        try:
+            units = self.messages.stream_units(msg_dir())
+        except (ConfigError, OSError):
+            units = {}
+        topics = [(f"measured/{s}", t, "measured", s)
+                  for s, t in self.messages.STREAM_TYPES.items()]
+        topics.append(("alerts", "Alert", "alert", "alerts"))
+        for topic, type_name, kind, key in topics:
+            if hasattr(msgs, type_name):
+                self.create_subscription(getattr(msgs, type_name), topic,
+                                         self._handler(kind, key, units), QOS_ANY)
+        # observer/<signal>: one topic per signal; subscribe to those the observer announces
+        # (not known in advance), so they are left to a later version of this node.
+
+    def _handler(self, kind: str, key: str, units=None, track=None):
+        """Callback of one topic; ``track`` = [last window index, index offset]."""
+        messages, log = self.messages, self.log
+
+        @guarded
+        def on_message(node, msg):
+            messages.dispatch(log, kind, key, msg, node.sim_time, units)
+            node.received += 1
+            if track is not None:
+                w = msg.window
+                track[0] = max(track[0], int(w.index))
+                node.sim_time = max(node.sim_time, w.stamp.sec + w.stamp.nanosec * 1e-9)
+        return lambda msg: on_message(self, msg)
+
+    @guarded
+    def on_status(self, msg: KeyValue) -> None:
+        self.messages.log_status(self.log, msg, self.sim_time)
+
+    @guarded
+    def on_clock(self, msg: Clock) -> None:
+        t = msg.clock.sec + msg.clock.nanosec * 1e-9
+        self.sim_time = max(self.sim_time, t)
+        self.log.log_clock(t, time.monotonic())
+
+    @guarded
+    def on_flush(self) -> None:
+        self.log.flush()
+
+    def on_start(self, info: dict) -> None:
+        self.log.log_event(0.0, "twin", f"run started: {info.get('windows', '?')} windows, "
+                                        f"{info.get('mode', '?')}")
+
+    def diagnostic_values(self) -> dict:
+        return {"messages": self.received, "windows_logged": self.log.windows}
+
+    # --- the end of the run (as the recorder: wait for the last windows) ------------------
+    def on_done(self, info: dict) -> None:
+        self.drain = (self.wall_now(), info)
+
+    @guarded
+    def check_drain(self) -> None:
+        if self.drain is None or self.finished:
+            return
+        t0, info = self.drain
+        last = int(info.get("windows", 0)) - 1
+        missing = [t for t, (k, offset) in self.last_index.items() if k < last + offset]
+        if missing and self.wall_now() - t0 < DRAIN_TIMEOUT:
+            return
+        if missing:
+            self.report("incomplete", f"viz lacks the last window of {', '.join(missing)}")
+        self.log.log_event(self.sim_time, "twin", "run done")
+        self.log.close()
+        self.finish()
+
+    def close(self) -> None:
+        if self.log is not None:
+            self.log.close()
+            import rerun as rr
+            rr.disconnect(recording=self.rec)
+            self.log = None
+        if self.server is not None:
+            self.get_logger().info(f"stopping the viewer at {self.server.web_url}")
+            self.server.stop()
+
+
+def main(argv=None) -> int:
+    return run_node(VizNode, "copd-twin-viz", argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
