@@ -55,3 +55,8 @@ def run_python(venv_python, code, env, timeout=20.0):
 def pytest_report_header(config):
     return [f'ros_env: ROS_DOMAIN_ID={_DOMAIN_ID} ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST',
             f'venv python: {VENV_PYTHON} (tests run by {sys.executable})']
+
+
+def pytest_configure(config):
+    config.addinivalue_line('markers', 'slow: takes minutes (e.g. the headless-browser check '
+                                       'of the web viewer); deselect with -m "not slow"')
