@@ -165,7 +165,10 @@ class ClockNode(TwinNode):
         self.publish_clock(0)
         self.state = "running"
         self.publish_status(force=True)
+        self.publish_diagnostics()
         self.t_start = self.t_progress = self.wall_now()
+        if self.mode == "realtime":
+            self.wall_timer(self.period, self.realtime_tick)
         self.get_logger().info(
             f"all participants matched after {self.t_start - self.t_wait:.2f} s: running "
             f"{self.n_windows} windows of {self.window_ns * 1e-9:g} s ({self.mode}"
@@ -217,6 +220,12 @@ class ClockNode(TwinNode):
             self.deadline_k += 1
         self.publish_clock(sim)
 
+    @guarded
+    def realtime_tick(self) -> None:
+        if self.state == "running":
+            self.realtime_clock()
+            self.check_end()
+
     def check_end(self) -> None:
         if self.state == "running" and self.clock_ns >= self.end_ns and \
                 min(self.delivered.values()) >= self.n_windows:
@@ -265,9 +274,7 @@ class ClockNode(TwinNode):
                 self.get_logger().info("waiting: " + "; ".join(problems))
         elif self.state == "running":
             if self.mode == "realtime":
-                self.realtime_clock()
-                self.check_end()
-                if self.state == "running" and self.clock_ns >= self.end_ns:
+                if self.clock_ns >= self.end_ns:
                     self.t_end = self.t_end or now
                     if now - self.t_end > self.drain_timeout:
                         self.report("missing", "windows never delivered: " + ", ".join(

@@ -245,6 +245,7 @@ class TwinNode(Node):
             self.run_info = info
             self.state = "running"
             self.on_start(info)
+            self.publish_diagnostics()
         elif info.get("state") == "ending" and not self.finished:
             self.on_ending(info)
         elif info.get("state") == "done" and not self.finished:
