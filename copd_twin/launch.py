@@ -1,0 +1,277 @@
+"""``copd-twin launch``: run a distributed twin, every node in its own OS process.
+
+There is no ros2 launch with the PyPI wheels, so this is a small launcher of its own:
+
+- starts the coordinator (``clock``), the four blocks, the recorder (``--record``) and the viz
+  node (when it exists, unless ``--no-viz``) with ``python -m copd_twin.nodes.<name>_node``;
+- passes parameters with ``--ros-args --params-file``: first ``config/<node>.yaml`` (the user's
+  per-node defaults), then a generated file with the options of this command (later wins);
+- ``--namespace NS`` puts the whole twin, its ``/clock`` included, under ``/NS``
+  (``-r __ns:=/NS -r /clock:=/NS/clock``): twins side by side do not hear each other;
+- prefixes every line a node prints with ``[node]``;
+- stops all nodes (SIGINT, then SIGTERM, then SIGKILL) on Ctrl-C / SIGTERM, when the run ends
+  or when a node dies, and returns non-zero when a node failed.
+
+Exit status: 0 = complete run; 1 = a node failed (its exit status is printed); 2 = invalid
+options; 130 / 143 = stopped by SIGINT / SIGTERM.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import os
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import yaml
+
+BLOCKS = ("sensor", "controller", "actuator", "process")
+STOP_GRACE = 10.0          # s to wait after SIGINT before SIGTERM
+KILL_GRACE = 3.0           # s to wait after SIGTERM before SIGKILL
+END_GRACE = 15.0           # s the other nodes may take to exit once the coordinator finished
+START_TIMEOUT = 120.0      # s (wall) the coordinator waits for the participants
+_NAMESPACE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*(/[A-Za-z][A-Za-z0-9_]*)*$")
+
+
+def add_launch_parser(subparsers) -> argparse.ArgumentParser:
+    """Add the ``launch`` sub-command to an argparse ``subparsers`` of the copd-twin CLI."""
+    p = subparsers.add_parser(
+        "launch", help="run the distributed twin (one process per node)",
+        description="Run the distributed twin: coordinator, four blocks, optional recorder, "
+                    "each node in its own process.")
+    p.add_argument("--preset", default="healthy", metavar="NAME|FILE",
+                   help="parameter preset or model parameter YAML (default: healthy)")
+    p.add_argument("--scenario", default="", metavar="FILE",
+                   help="scenario name or YAML (default: rest)")
+    p.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="sim seconds to run (default: the scenario's duration)")
+    p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep",
+                   help="lockstep: as fast as possible, deterministic; realtime: paced by "
+                        "wall time x rate (default: lockstep)")
+    p.add_argument("--rate", type=float, default=1.0, metavar="R",
+                   help="realtime: sim seconds per wall second (default: 1)")
+    p.add_argument("--window", type=float, default=None, metavar="S",
+                   help="communication window (default: the preset's numerics.window)")
+    p.add_argument("--namespace", default="", metavar="NS",
+                   help="ROS namespace of the twin, /clock included")
+    p.add_argument("--record", default=None, metavar="FILE.mcap",
+                   help="record every twin topic into this rosbag2 MCAP file")
+    p.add_argument("--no-viz", action="store_true", help="do not start the viz node")
+    from .viz.cli import add_viz_arguments      # --rerun-save, --rerun-connect, ... (viz)
+    add_viz_arguments(p)
+    p.set_defaults(func=run_launch)
+    return p
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="copd-twin")
+    add_launch_parser(parser.add_subparsers(dest="command", required=True))
+    return parser
+
+
+# --- checking the options before starting anything ------------------------------------------
+class LaunchError(ValueError):
+    pass
+
+
+def check_options(args) -> dict:
+    """Validate the options (one-line LaunchError) and return the run's settings."""
+    from .model.config import apply_overrides, load_params, load_scenario
+    try:
+        params = load_params(args.preset)
+        scenario = load_scenario(args.scenario or None)
+        if args.window is not None:
+            params = apply_overrides(params, {"numerics": {"window": args.window}}, "--window")
+    except ValueError as e:
+        raise LaunchError(str(e)) from None
+    duration = scenario.duration if args.duration is None else args.duration
+    if not (duration > 0 and duration < float("inf")):
+        raise LaunchError(f"--duration must be positive, got {duration:g}")
+    if not args.rate > 0:
+        raise LaunchError(f"--rate must be positive, got {args.rate:g}")
+    namespace = args.namespace.strip("/")
+    if namespace and not _NAMESPACE.match(namespace):
+        raise LaunchError(f"--namespace '{args.namespace}' is not a valid ROS namespace")
+    if args.record and (Path(args.record).exists() or Path(args.record + ".part").exists()):
+        raise LaunchError(f"--record: {args.record} exists already")
+    return {"duration": duration, "namespace": namespace, "window": params.numerics.window}
+
+
+def node_parameters(args, settings: dict, participants: list) -> dict:
+    """ROS parameters of each node, from the command line options."""
+    block = {"preset": args.preset, "scenario_file": args.scenario}
+    if args.window is not None:
+        block["numerics"] = {"window": float(args.window)}
+    out = {name: dict(block) for name in BLOCKS}
+    out["clock"] = {"mode": args.mode, "rate": float(args.rate),
+                    "duration": float(settings["duration"]), "scenario_file": args.scenario,
+                    "participants": participants, "start_timeout": START_TIMEOUT}
+    if args.record:
+        out["recorder"] = {"path": str(Path(args.record).resolve())}
+    if "viz" in participants:
+        out["viz"] = dict(block)
+    return out
+
+
+def user_params_file(name: str):
+    """config/<name>.yaml (per-node ROS parameters), if there is one."""
+    try:
+        from .model.config import config_dir
+        path = config_dir() / f"{name}.yaml"
+    except ValueError:
+        return None
+    return path if path.is_file() else None
+
+
+def viz_available() -> bool:
+    return importlib.util.find_spec("copd_twin.nodes.viz_node") is not None
+
+
+# --- running the processes --------------------------------------------------------------------
+def _die_with_parent():
+    """In the child: get SIGTERM if the launcher dies (Linux), so no node is left behind."""
+    try:
+        import ctypes
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass
+
+
+class Child:
+    def __init__(self, name: str, label: str, cmd: list, out_lock: threading.Lock):
+        self.name, self.label = name, label
+        self.proc = subprocess.Popen(
+            cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+            env={**os.environ, "PYTHONUNBUFFERED": "1"}, start_new_session=True,
+            preexec_fn=_die_with_parent)
+        self.reader = threading.Thread(target=self._pump, args=(out_lock,), daemon=True)
+        self.reader.start()
+
+    def _pump(self, lock):
+        for raw in self.proc.stdout:
+            line = raw.decode(errors="replace").rstrip("\n")
+            with lock:
+                print(f"[{self.label}] {line}", flush=True)
+
+    def poll(self):
+        return self.proc.poll()
+
+    def signal(self, sig) -> None:
+        if self.proc.poll() is None:
+            try:
+                os.killpg(self.proc.pid, sig)
+            except ProcessLookupError:
+                pass
+
+
+def stop_all(children: list) -> None:
+    for sig, grace in ((signal.SIGINT, STOP_GRACE), (signal.SIGTERM, KILL_GRACE),
+                       (signal.SIGKILL, KILL_GRACE)):
+        alive = [c for c in children if c.poll() is None]
+        if not alive:
+            break
+        for c in alive:
+            c.signal(sig)
+        deadline = time.monotonic() + grace
+        while time.monotonic() < deadline and any(c.poll() is None for c in alive):
+            time.sleep(0.05)
+    for c in children:
+        c.reader.join(timeout=2.0)
+
+
+def run_launch(args) -> int:
+    """Run the twin described by the parsed ``launch`` options; return the exit status."""
+    from .viz.cli import Viewer
+    try:
+        settings = check_options(args)
+        viewer = Viewer(args)          # the viz options (127.0.0.1-only viewer server)
+    except ValueError as e:
+        print(f"copd-twin launch: error: {e}", file=sys.stderr)
+        return 2
+    ns = settings["namespace"]
+    names = ["clock", *BLOCKS]
+    if args.record:
+        names.append("recorder")
+    if viewer.enabled and viz_available():
+        names.append("viz")
+    participants = [n for n in names if n != "clock"]
+    params = node_parameters(args, settings, participants)
+    run_dir = Path(tempfile.mkdtemp(prefix="copd-twin-launch-"))
+    remap = ["-r", f"__ns:=/{ns}", "-r", f"/clock:=/{ns}/clock"] if ns else []
+    lock = threading.Lock()
+    children = []
+    stop_signal = []
+    handlers = {sig: signal.signal(sig, lambda s, f: stop_signal.append(s))
+                for sig in (signal.SIGINT, signal.SIGTERM)}
+    status = 0
+    try:
+        print(f"copd-twin launch: {', '.join(names)}" + (f" in /{ns}" if ns else "") +
+              f", {settings['duration']:g} s {args.mode}", flush=True)
+        if "viz" in names:
+            viewer.start()             # before the nodes; prints the viewer URL
+            params["viz"].update(viewer.node_parameters())
+        for name in names:
+            pfile = run_dir / f"{name}.yaml"
+            pfile.write_text(yaml.safe_dump({"/**": {"ros__parameters": params[name]}}))
+            files = [f for f in (user_params_file(name), pfile) if f]
+            cmd = [sys.executable, "-m", f"copd_twin.nodes.{name}_node", "--ros-args",
+                   *remap, *[a for f in files for a in ("--params-file", str(f))]]
+            children.append(Child(name, f"{ns}/{name}" if ns else name, cmd, lock))
+        coordinator = children[0]
+        t_end = None
+        while not stop_signal:
+            failed = [c for c in children if c.poll() not in (None, 0)]
+            if failed:
+                for c in failed:
+                    print(f"copd-twin launch: {c.label} died (exit status "
+                          f"{_describe(c.poll())})", file=sys.stderr, flush=True)
+                status = 1
+                break
+            if coordinator.poll() == 0:
+                t_end = t_end or time.monotonic()
+                if all(c.poll() == 0 for c in children):
+                    break
+                if time.monotonic() - t_end > END_GRACE:
+                    late = [c.label for c in children if c.poll() is None]
+                    print(f"copd-twin launch: {', '.join(late)} did not exit after the end",
+                          file=sys.stderr, flush=True)
+                    status = 1
+                    break
+            time.sleep(0.05)
+        if stop_signal:
+            status = 128 + stop_signal[0]
+    finally:
+        stop_all(children)
+        for sig, h in handlers.items():
+            signal.signal(sig, h)
+        shutil.rmtree(run_dir, ignore_errors=True)
+        if status == 0:
+            viewer.linger()            # on a terminal: keep the live view until Ctrl-C
+        viewer.stop()
+    return status
+
+
+def _describe(code: int) -> str:
+    if code is not None and code < 0:
+        try:
+            return f"killed by {signal.Signals(-code).name}"
+        except ValueError:
+            return f"killed by signal {-code}"
+    return str(code)
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main(["launch", *sys.argv[1:]]))
