@@ -1,0 +1,449 @@
+"""The distributed twin: real nodes, each its own process, over real DDS.
+
+Every ROS process is started from .venv/bin/python in ``ros_env`` (conftest.py): this test
+run's own ROS_DOMAIN_ID, discovery kept on this machine, nothing sourced. The reference for
+every comparison is the in-process :class:`copd_twin.model.loop.ClosedLoop` of the same blocks:
+the nodes only move the same arrays over DDS, so the results must be bit-identical.
+"""
+import os
+import re
+import signal
+import subprocess
+import textwrap
+import time
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import REPO_ROOT, VENV, run_python
+
+COPD_TWIN = str(VENV / 'bin' / 'copd-twin')
+LAUNCH_TIMEOUT = 120.0      # s, one launch (start-up of 6 processes is 5-10 s on 2 cores)
+
+
+# --- helpers -----------------------------------------------------------------------------------
+def launch(env, *args, timeout=LAUNCH_TIMEOUT):
+    """Run `copd-twin launch ARGS --no-viz` to the end; return the CompletedProcess."""
+    return subprocess.run([COPD_TWIN, 'launch', *args, '--no-viz'], env=env, cwd=REPO_ROOT,
+                          capture_output=True, text=True, timeout=timeout,
+                          stdin=subprocess.DEVNULL)
+
+
+def read_bag(path):
+    """{topic: {window index: message}} of the windowed topics, plus the raw clock and
+    diagnostics messages, read with rosbags' AnyReader from the bag's own definitions."""
+    from rosbags.highlevel import AnyReader
+    windows = defaultdict(dict)
+    other = defaultdict(list)
+    with AnyReader([Path(path)]) as reader:
+        for conn, ts, raw in reader.messages():
+            msg = reader.deserialize(raw, conn.msgtype)
+            if hasattr(msg, 'window'):
+                assert msg.window.index not in windows[conn.topic], \
+                    f'{conn.topic}: window {msg.window.index} recorded twice'
+                windows[conn.topic][msg.window.index] = msg
+            else:
+                other[conn.topic].append((ts, msg))
+    return windows, other
+
+
+def compare_with_in_process(windows, params, scenario, n_windows, ns=''):
+    """Mismatches between the bag and ClosedLoop(params, scenario), window by window."""
+    from copd_twin.model.loop import ClosedLoop
+    loop = ClosedLoop(params, scenario)
+    bad = []
+    for k in range(n_windows):
+        res = loop.step()
+        for topic, signal_ in res['signals'].items():
+            msg = windows[f'{ns}/{topic}'].get(k)
+            if msg is None:
+                bad.append(f'{topic}[{k}] missing')
+                continue
+            for field, ref in signal_.items():
+                got = np.asarray(getattr(msg, field))
+                if not np.array_equal(got, ref):
+                    bad.append(f'{topic}.{field}[{k}]: max |diff| {np.max(np.abs(got - ref))}')
+        for block, ref in res['monitors'].items():
+            if ref.shape[0] == 0:
+                continue
+            msg = windows[f'{ns}/{block}/monitor'].get(k)
+            if msg is None:
+                bad.append(f'{block}/monitor[{k}] missing')
+                continue
+            assert list(msg.names) == list(loop.blocks[block].monitor_names)
+            got = np.asarray(msg.data).reshape(ref.shape)
+            if not np.array_equal(got, ref):
+                bad.append(f'{block}/monitor[{k}]: max |diff| {np.max(np.abs(got - ref))}')
+    # the process's output of the last window: the blood gases of window n_windows
+    last = windows[f'{ns}/blood_gases'].get(n_windows)
+    if last is None:
+        bad.append(f'blood_gases[{n_windows}] missing')
+    else:
+        for field, ref in loop.gases.items():
+            if not np.array_equal(np.asarray(getattr(last, field)), ref):
+                bad.append(f'blood_gases.{field}[{n_windows}] differs')
+    for topic in ('sensed_gases', 'drive', 'actuation'):
+        extra = sorted(set(windows[f'{ns}/{topic}']) - set(range(n_windows)))
+        if extra:
+            bad.append(f'{topic}: windows beyond the run {extra}')
+    return bad
+
+
+def rejections(other, ns=''):
+    """Rejection / error counters of the last diagnostics of every node in the bag."""
+    last = {}
+    for _, arr in other.get(f'{ns}/diagnostics', []):
+        for status in arr.status:
+            last[status.name] = {kv.key: kv.value for kv in status.values}
+    return {name: {k: v for k, v in values.items() if k.startswith('count.')}
+            for name, values in last.items()
+            if any(k.startswith('count.') for k in values)}, last
+
+
+def children_of(pid):
+    """{pid: cmdline} of the direct children of pid (from /proc)."""
+    out = {}
+    for d in Path('/proc').iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            stat = (d / 'stat').read_text()
+            ppid = int(stat.rsplit(')', 1)[1].split()[1])
+            if ppid == pid:
+                out[int(d.name)] = (d / 'cmdline').read_bytes().replace(b'\0', b' ').decode()
+        except (OSError, ValueError, IndexError):
+            continue
+    return out
+
+
+def cpu_seconds(pid):
+    fields = Path(f'/proc/{pid}/stat').read_text().rsplit(')', 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
+
+
+def wait_for_line(proc, pattern, timeout):
+    """Read proc.stdout until a line matches; return the lines read (fails on timeout/exit)."""
+    lines = []
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        line = proc.stdout.readline()
+        if not line:
+            if proc.poll() is not None:
+                break
+            continue
+        lines.append(line)
+        if re.search(pattern, line):
+            return lines
+    pytest.fail(f'no line matching {pattern!r} within {timeout} s:\n' + ''.join(lines))
+
+
+# --- (a) equivalence ---------------------------------------------------------------------------
+def test_lockstep_run_is_bit_identical_to_the_in_process_loop(ros_env, tmp_path):
+    """60 s lockstep on the healthy preset, recorded, equals ClosedLoop window by window."""
+    from copd_twin.model.config import load_params, load_scenario
+    bag = tmp_path / 'x.mcap'
+    t0 = time.monotonic()
+    res = launch(ros_env, '--duration', '60', '--mode', 'lockstep', '--preset', 'healthy',
+                 '--record', str(bag))
+    wall = time.monotonic() - t0
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert bag.is_file() and not Path(str(bag) + '.part').exists()
+    windows, other = read_bag(bag)
+    bad = compare_with_in_process(windows, load_params('healthy'), load_scenario(None), 60)
+    assert not bad, '\n'.join(bad[:20])
+    # /clock: from 0 to 60 s, never backwards, one tick per window in lockstep
+    clock = [m.clock.sec + m.clock.nanosec * 1e-9 for _, m in other['/clock']]
+    assert clock[0] == 0.0 and clock[-1] == 60.0 and np.all(np.diff(clock) > 0)
+    assert len(clock) == 61
+    # no window was rejected anywhere, and the coordinator saw no lateness
+    counts, last = rejections(other)
+    assert not counts, counts
+    assert {'/clock', '/sensor', '/controller', '/actuator', '/process', '/recorder'} <= set(last)
+    # every node said so in its output, prefixed by its name
+    for node in ('clock', 'sensor', 'controller', 'actuator', 'process', 'recorder'):
+        assert f'[{node}] ' in res.stdout
+    assert 'Traceback' not in res.stdout + res.stderr
+    print(f'60 s lockstep + recording: {wall:.1f} s wall for the whole launch')
+
+
+# --- (b) a node alone waits; bad windows are rejected, never fatal -------------------------------
+INJECT = textwrap.dedent('''
+    import array, json, sys, time
+    import rclpy
+    from rclpy.qos import QoSProfile, HistoryPolicy, ReliabilityPolicy
+    from copd_twin_msgs.msg import BloodGases
+    from diagnostic_msgs.msg import DiagnosticArray
+    rclpy.init()
+    node = rclpy.create_node('injector')
+    qos = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE)
+    pub = node.create_publisher(BloodGases, 'blood_gases', qos)
+    last = {}
+    def on_diag(msg):
+        for s in msg.status:
+            if s.name == '/sensor':
+                last.update({kv.key: kv.value for kv in s.values})
+    node.create_subscription(DiagnosticArray, 'diagnostics', on_diag, 100)
+    deadline = time.time() + 15
+    while pub.get_subscription_count() < 1 and time.time() < deadline:
+        rclpy.spin_once(node, timeout_sec=0.05)
+    def window(index, n=1000, value=40.0, period=0.001):
+        m = BloodGases()
+        m.window.index = index
+        m.window.stamp.sec = index
+        m.window.n_samples = n
+        m.window.sample_period = period
+        for f in ('p_o2_sa', 'p_co2_sa', 'hco3_sa', 'p_o2_b', 'p_co2_b', 'hco3_b',
+                  'arterial_delay'):
+            setattr(m, f, array.array('d', [value] * n))
+        return m
+    sent = [window(0, n=10), window(0, value=float('nan')), window(0, period=0.002),
+            window(3), window(0), window(0)]
+    for m in sent:
+        pub.publish(m)
+    want = {'count.wrong_n_samples': '1', 'count.non_finite': '1',
+            'count.wrong_sample_period': '1', 'count.out_of_order': '1',
+            'count.duplicate': '1'}
+    while time.time() < deadline and any(last.get(k) != v for k, v in want.items()):
+        rclpy.spin_once(node, timeout_sec=0.05)
+    print(json.dumps(last))
+''')
+
+
+def test_node_alone_waits_idle_and_rejects_bad_windows(ros_env, venv_python):
+    proc = subprocess.Popen([venv_python, '-m', 'copd_twin.nodes.sensor_node'], env=ros_env,
+                            cwd='/', stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True, stdin=subprocess.DEVNULL)
+    try:
+        wait_for_line(proc, r'sensor block ready', 30)
+        cpu0, t0 = cpu_seconds(proc.pid), time.monotonic()
+        time.sleep(3.0)
+        assert proc.poll() is None, 'the sensor exited while waiting for a coordinator'
+        load = (cpu_seconds(proc.pid) - cpu0) / (time.monotonic() - t0)
+        assert load < 0.2, f'the waiting sensor uses {load:.0%} of a core'
+        # malformed, out-of-order and duplicate windows: rejected and counted, node lives on
+        res = run_python(venv_python, INJECT, ros_env, timeout=40)
+        assert res.returncode == 0, res.stderr
+        import json
+        diag = json.loads(res.stdout.strip().splitlines()[-1])
+        assert diag.get('count.wrong_n_samples') == '1', diag
+        assert diag.get('count.non_finite') == '1', diag
+        assert diag.get('count.wrong_sample_period') == '1', diag
+        assert diag.get('count.out_of_order') == '1', diag
+        assert diag.get('count.duplicate') == '1', diag      # the second valid window 0
+        assert diag.get('pending') == 'True', diag          # the valid window 0, held
+        assert diag.get('state') == 'waiting', diag
+        assert proc.poll() is None
+    finally:
+        proc.send_signal(signal.SIGINT)
+        out, _ = proc.communicate(timeout=20)
+    assert proc.returncode == 128 + signal.SIGINT, out
+    assert 'Traceback' not in out, out
+
+
+# --- (c) two twins side by side ------------------------------------------------------------------
+def test_two_namespaced_twins_run_side_by_side_without_crosstalk(ros_env, tmp_path):
+    from copd_twin.model.config import load_params, load_scenario
+    runs = {'twa': 'healthy', 'twb': 'pulmonary-hypertension'}
+    procs = {}
+    for ns, preset in runs.items():
+        procs[ns] = subprocess.Popen(
+            [COPD_TWIN, 'launch', '--duration', '20', '--preset', preset, '--namespace', ns,
+             '--record', str(tmp_path / f'{ns}.mcap'), '--no-viz'],
+            env=ros_env, cwd=REPO_ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+            text=True, stdin=subprocess.DEVNULL)
+    outs = {ns: p.communicate(timeout=LAUNCH_TIMEOUT)[0] for ns, p in procs.items()}
+    for ns, p in procs.items():
+        assert p.returncode == 0, outs[ns]
+        assert f'[{ns}/clock] ' in outs[ns]
+    results = {}
+    for ns, preset in runs.items():
+        windows, other = read_bag(tmp_path / f'{ns}.mcap')
+        topics = set(windows) | set(other)
+        assert all(t.startswith(f'/{ns}/') for t in topics), topics
+        assert f'/{ns}/clock' in topics
+        # the recorder (use_sim_time) followed the twin's own, remapped clock
+        stamps = [ts for ts, _ in other[f'/{ns}/clock']]
+        assert stamps[-1] >= 19_000_000_000, stamps[-5:]
+        bad = compare_with_in_process(windows, load_params(preset), load_scenario(None), 20,
+                                      ns=f'/{ns}')
+        assert not bad, f'{ns}: ' + '\n'.join(bad[:20])
+        counts, _ = rejections(other, f'/{ns}')
+        assert not counts, counts
+        results[ns] = windows[f'/{ns}/blood_gases'][20].p_o2_sa
+    # the presets really differ (each twin ran its own parameters)
+    assert not np.array_equal(results['twa'], results['twb'])
+
+
+# --- (d) a dead node fails the launch ------------------------------------------------------
+def test_launcher_fails_when_a_node_is_killed(ros_env):
+    proc = subprocess.Popen([COPD_TWIN, 'launch', '--duration', '600', '--mode', 'realtime',
+                             '--no-viz'], env=ros_env, cwd=REPO_ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, stdin=subprocess.DEVNULL)
+    try:
+        wait_for_line(proc, r'running \d+ windows', 60)
+        nodes = {pid: cmd for pid, cmd in children_of(proc.pid).items() if '_node' in cmd}
+        assert len(nodes) == 5, nodes
+        victim = next(pid for pid, cmd in nodes.items() if 'controller_node' in cmd)
+        os.kill(victim, signal.SIGKILL)
+        out, _ = proc.communicate(timeout=40)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 1, out
+    assert 'controller died (exit status killed by SIGKILL)' in out, out
+    # the others were stopped (and reaped), not left behind
+    left = [nodes[pid] for pid in nodes if Path(f'/proc/{pid}').exists()]
+    assert not left, left
+
+
+def test_realtime_run_paces_the_clock_and_matches_too(ros_env, tmp_path):
+    """Realtime at 5x: /clock ticks every ~10 ms of wall time, no window late, same data."""
+    from copd_twin.model.config import load_params, load_scenario
+    bag = tmp_path / 'rt.mcap'
+    t0 = time.monotonic()
+    res = launch(ros_env, '--duration', '10', '--mode', 'realtime', '--rate', '5',
+                 '--record', str(bag))
+    assert res.returncode == 0, res.stdout + res.stderr
+    assert time.monotonic() - t0 > 2.0          # 10 s of sim time at 5x take >= 2 s
+    windows, other = read_bag(bag)
+    bad = compare_with_in_process(windows, load_params('healthy'), load_scenario(None), 10)
+    assert not bad, '\n'.join(bad[:20])
+    clock = [m.clock.sec + m.clock.nanosec * 1e-9 for _, m in other['/clock']]
+    assert clock[-1] == 10.0 and np.all(np.diff(clock) > 0)
+    assert len(clock) > 100                      # paced, not one tick per window
+    counts, _ = rejections(other)
+    assert not counts, counts                    # incl. count.late of the coordinator
+
+
+def test_realtime_too_fast_reports_late_windows_and_skips_none(ros_env, tmp_path):
+    """At 1000x real time the blocks cannot keep up: every late window is reported on
+    diagnostics, none is skipped, and the data are still those of the in-process loop."""
+    from copd_twin.model.config import load_params, load_scenario
+    bag = tmp_path / 'late.mcap'
+    res = launch(ros_env, '--duration', '10', '--mode', 'realtime', '--rate', '1000',
+                 '--record', str(bag))
+    assert res.returncode == 0, res.stdout + res.stderr
+    windows, other = read_bag(bag)
+    bad = compare_with_in_process(windows, load_params('healthy'), load_scenario(None), 10)
+    assert not bad, '\n'.join(bad[:20])
+    _, last = rejections(other)
+    late = int(last['/clock'].get('count.late', 0))
+    assert late > 0, last['/clock']
+    assert sum(int(last['/clock'][f'late.{b}']) for b in
+               ('sensor', 'controller', 'actuator', 'process')) == late
+    assert 'not delivered by its deadline' in res.stdout
+
+
+# --- parameters ---------------------------------------------------------------------------------
+@pytest.mark.parametrize('args, message', [
+    (['-p', 'lungs.R:=abc'], 'parameter lungs.R: expected a number'),
+    (['-p', 'lungs.R:=-1.0'], 'parameter lungs.R = -1.0 (double) is outside the allowed range'),
+    (['-p', 'preset:=no-such-preset'], "unknown preset 'no-such-preset'"),
+    (['-p', 'scenario_file:=/nonexistent.yaml'], '/nonexistent.yaml'),
+])
+def test_invalid_parameters_give_one_line_and_exit_2(ros_env, venv_python, args, message):
+    res = subprocess.run([venv_python, '-m', 'copd_twin.nodes.process_node', '--ros-args',
+                          *args], env=ros_env, cwd='/', capture_output=True, text=True,
+                         timeout=60, stdin=subprocess.DEVNULL)
+    assert res.returncode == 2, res.stdout + res.stderr
+    err = res.stderr.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith('copd-twin-process: error: '), res.stderr
+    assert message in err[0], err[0]
+    assert 'Traceback' not in res.stdout + res.stderr
+
+
+def test_launch_refuses_bad_options(ros_env, venv_python):
+    """One line on stderr, exit status 2, nothing started (all cases in one interpreter)."""
+    code = textwrap.dedent('''
+        import contextlib, io, json
+        from copd_twin.launch import main
+        out = []
+        for args in (["--preset", "nope"], ["--duration", "-5"], ["--namespace", "1bad"],
+                     ["--window", "50"], ["--mode", "fast"]):
+            err = io.StringIO()
+            with contextlib.redirect_stderr(err):
+                try:
+                    code = main(["launch", *args, "--no-viz"])
+                except SystemExit as e:     # argparse
+                    code = e.code
+            out.append([code, err.getvalue()])
+        print(json.dumps(out))
+    ''')
+    res = run_python(venv_python, code, ros_env, timeout=60)
+    assert res.returncode == 0, res.stderr
+    import json
+    results = json.loads(res.stdout.strip().splitlines()[-1])
+    for (code, err), message in zip(results, ("unknown preset 'nope'",
+                                              "--duration must be positive",
+                                              "not a valid ROS namespace", "numerics.window",
+                                              "invalid choice: 'fast'")):
+        assert code == 2 and message in err and 'Traceback' not in err, (code, err)
+
+
+PARAMS_FROM_YAML = textwrap.dedent('''
+    import sys, rclpy
+    from copd_twin.model.process import Process
+    from copd_twin.nodes.block_node import BlockNode
+    rclpy.init(args=sys.argv)
+    node = BlockNode(Process)
+    p = node.params
+    print('RESULT', p.lungs.R, p.lungs.E_T, p.circulation.R_pa, p.numerics.window, node.n,
+          node.get_parameter('lungs.R').value,
+          node.describe_parameter('lungs.R').description,
+          node.describe_parameter('lungs.R').floating_point_range[0].from_value)
+''')
+
+
+def test_ros_parameter_yaml_overrides_the_preset(ros_env, venv_python, tmp_path):
+    """config/process.yaml style file: preset + one override (an integer for a double)."""
+    f = tmp_path / 'process.yaml'
+    f.write_text('/**:\n  ros__parameters:\n    preset: emphysema\n'
+                 '    lungs:\n      R: 2\n    numerics:\n      window: 0.5\n')
+    res = subprocess.run([venv_python, '-c', PARAMS_FROM_YAML, '--ros-args', '--params-file',
+                          str(f)], env=ros_env, cwd='/', capture_output=True, text=True,
+                         timeout=60, stdin=subprocess.DEVNULL)
+    assert res.returncode == 0, res.stderr
+    line = next(x for x in res.stdout.splitlines() if x.startswith('RESULT '))
+    R, E_T, R_pa, window, n, declared, *rest = line.split(' ', 7)[1:]
+    assert float(R) == 2.0 and float(declared) == 2.0
+    assert float(E_T) == 2.75                   # from the emphysema preset
+    assert float(R_pa) == 0.198                 # healthy default, untouched
+    assert float(window) == 0.5 and int(n) == 500
+    assert 'airway resistance' in rest[0]       # description from params.py
+    assert rest[0].rstrip().endswith(' 0.0')    # range [0, inf) declared
+
+
+def test_config_files_are_in_sync_with_the_model(venv_python, ros_env):
+    """config/<block>.yaml is what `python -m copd_twin.nodes.parameters` writes."""
+    code = textwrap.dedent('''
+        from copd_twin.nodes.common import block_classes
+        from copd_twin.nodes.parameters import config_template
+        from copd_twin.model.config import config_dir
+        for name, cls in block_classes().items():
+            path = config_dir() / f"{name}.yaml"
+            assert path.read_text() == config_template(cls), f"{path} is stale"
+        print("ok")
+    ''')
+    res = run_python(venv_python, code, ros_env, timeout=60)
+    assert res.returncode == 0 and 'ok' in res.stdout, \
+        res.stderr + '\nregenerate: .venv/bin/python -m copd_twin.nodes.parameters'
+
+
+def test_raw_cdr_helpers_read_index_and_clock(venv_python, ros_env):
+    code = textwrap.dedent('''
+        from rclpy.serialization import serialize_message
+        from copd_twin_msgs.msg import SignalWindow, Actuation
+        from rosgraph_msgs.msg import Clock
+        from copd_twin.nodes.common import cdr_window_index, cdr_clock_ns
+        a = Actuation(); a.window.index = 123456789012; a.window.stamp.sec = 7
+        s = SignalWindow(); s.window.index = 5; s.names = ['x']
+        c = Clock(); c.clock.sec = 12; c.clock.nanosec = 345
+        print(cdr_window_index(serialize_message(a)), cdr_window_index(serialize_message(s)),
+              cdr_clock_ns(serialize_message(c)))
+    ''')
+    res = run_python(venv_python, code, ros_env)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.split() == ['123456789012', '5', '12000000345']
