@@ -51,6 +51,27 @@ class Update:
                 "estimates": {k: e.to_dict() for k, e in self.estimates.items()},
                 "warnings": list(self.warnings), "pushed": dict(self.pushed)}
 
+    def status_dicts(self) -> list:
+        """The update as diagnostic statuses (the ``fit/estimates`` message): a summary, then
+        one per parameter with value, se, 95 % interval, unit, identifiability and push result."""
+        summary = {"name": "fit", "level": 0,
+                   "message": f"window [{self.t_from:.0f}, {self.t:.0f}) s, s2 {self.s2:.2f}",
+                   "values": {"t": f"{self.t:.3f}", "t_from": f"{self.t_from:.3f}",
+                              "s2": f"{self.s2:.4g}", "n_windows": str(self.n_windows),
+                              "wall_s": f"{self.wall_s:.2f}",
+                              "model_runs": str(self.model_runs)}}
+        out = [summary]
+        for name, e in self.estimates.items():
+            values = {"value": repr(float(e.value)), "se": repr(float(e.se)),
+                      "lo": repr(float(e.lo)), "hi": repr(float(e.hi)), "unit": e.unit,
+                      "identifiable": str(bool(e.identifiable)).lower(), "note": e.note}
+            for target, result in self.pushed.get(name, {}).items():
+                values[f"pushed.{target}"] = result
+            out.append({"name": name, "level": 0 if e.identifiable else 1,
+                        "message": f"{e.value:.5g} [{e.lo:.5g}, {e.hi:.5g}] {e.unit}",
+                        "values": values})
+        return out
+
     def line(self) -> str:
         """One log line: 't=900 s R_pa=0.301 [0.296, 0.306] H_c=60.1 [59.6, 60.6] (6.2 s)'."""
         parts = []
@@ -145,16 +166,20 @@ class OnlineEstimator:
             for k in [k for k in bins if k < keep]:
                 del bins[k]
 
-    def update(self, now: float | None = None) -> Update | None:
-        """Refit on the window ending at ``now`` (default: the latest sample); None if the
-        window holds too little data. Schedules the next update ``every_s`` later."""
+    def prepare(self, now: float | None = None) -> tuple | None:
+        """(now, snapshot of the window ending at now) for :meth:`fit_window` (default now:
+        the latest sample); schedules the next update ``every_s`` later. None if too sparse.
+        Cheap: a node calls it in its callback thread and fits in a worker."""
         now = self.t_last if now is None else float(now)
-        start = time.perf_counter()
         self.next_due = now + self.every_s
         data = self.window(now)
         self._prune(now)
-        if data is None:
-            return None
+        return None if data is None else (now, data)
+
+    def fit_window(self, prepared: tuple) -> Update:
+        """Fit one prepared window (the expensive part); updates the warm start."""
+        start = time.perf_counter()
+        now, data = prepared
         fit = fit_resting(data, self.base, names=self.names, start=self.theta,
                           anchor=self.anchor, exact_intervals=self.exact_intervals,
                           polish=False, **self.fit_kw)
@@ -166,6 +191,11 @@ class OnlineEstimator:
                     list(r.warnings))
         self.history.append(up)
         return up
+
+    def update(self, now: float | None = None) -> Update | None:
+        """prepare + fit_window in one call (ROS-free use)."""
+        prepared = self.prepare(now)
+        return None if prepared is None else self.fit_window(prepared)
 
     def current(self) -> dict:
         """name -> value of the latest estimate ({} before the first update)."""
