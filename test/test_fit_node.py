@@ -1,0 +1,182 @@
+"""The fit node over real DDS: replayed vital signs of a synthetic patient in, estimates on
+``fit/estimates`` and parameter pushes out.
+
+A writable stand-in for the controller node takes ``heart_rate.H_c``; the real process block
+node (which declares every model parameter read-only today) refuses ``circulation.R_pa``, and
+the refusal is logged and published. Each ROS process is a subprocess of the venv's Python in
+the clean ``ros_env`` with a namespace of its own.
+"""
+
+import json
+import os
+import signal
+import subprocess
+import textwrap
+import time
+
+import pytest
+
+from conftest import REPO_ROOT
+from copd_twin.fit.data import write_vital_signs
+from copd_twin.fit.synthetic import PatientPhase, vital_signs_recording
+from copd_twin.model.params import Params
+
+PUBLISHER = textwrap.dedent("""
+    import math, sys, time
+    import rclpy
+    from rclpy.node import Node
+    from copd_twin.fit.data import read_vital_signs
+    from copd_twin.streams import ros
+    ns, path = sys.argv[1], sys.argv[2]
+    rclpy.init()
+    node = Node("vitals", namespace="/" + ns)
+    devs = ("pulse_oximetry", "capnography", "heart_rate", "pulmonary_artery_pressure")
+    pubs = {d: node.create_publisher(ros.device_class(d), "measured/" + d, ros.QOS_MEASURED)
+            for d in devs}
+    t0 = time.monotonic()
+    while any(p.get_subscription_count() == 0 for p in pubs.values()):
+        assert time.monotonic() - t0 < 30, "the fit node never subscribed"
+        time.sleep(0.1)
+    vs = read_vital_signs(path)
+    s = vs.signals
+    for i, t in enumerate(vs.t):
+        m = ros.device_class("pulse_oximetry")(spo2=s["spo2"][i], pulse_rate=math.nan)
+        m.header.stamp = ros.to_time(t); pubs["pulse_oximetry"].publish(m)
+        m = ros.device_class("capnography")(etco2=s["etco2"][i],
+                                            respiratory_rate=s["respiratory_rate"][i])
+        m.header.stamp = ros.to_time(t); pubs["capnography"].publish(m)
+        m = ros.device_class("heart_rate")(heart_rate=s["heart_rate"][i])
+        m.header.stamp = ros.to_time(t); pubs["heart_rate"].publish(m)
+        m = ros.device_class("pulmonary_artery_pressure")(mean=s["p_pa"][i])
+        m.header.stamp = ros.to_time(t); pubs["pulmonary_artery_pressure"].publish(m)
+        time.sleep(0.003)
+    print("published", len(vs.t), flush=True)
+    time.sleep(3.0)
+    node.destroy_node(); rclpy.shutdown()
+""")
+
+CONTROLLER = textwrap.dedent("""
+    import json, sys
+    import rclpy
+    from rclpy.node import Node
+    from rcl_interfaces.msg import SetParametersResult
+    from diagnostic_msgs.msg import DiagnosticArray
+    ns, out = sys.argv[1], sys.argv[2]
+    rclpy.init()
+    node = Node("controller", namespace="/" + ns)
+    node.declare_parameter("heart_rate.H_c", 68.0)
+    got = {"set": [], "estimates": []}
+    def on_set(params):
+        for p in params:
+            got["set"].append([p.name, p.value])
+            print("set", p.name, p.value, flush=True)
+        return SetParametersResult(successful=True)
+    node.add_on_set_parameters_callback(on_set)
+    def on_estimates(msg):
+        got["estimates"].append({s.name: {kv.key: kv.value for kv in s.values}
+                                 for s in msg.status})
+        with open(out, "w") as f:
+            json.dump(got, f)
+    node.create_subscription(DiagnosticArray, "fit/estimates", on_estimates, 10)
+    print("ready", flush=True)
+    try:
+        while rclpy.ok():
+            rclpy.spin_once(node, timeout_sec=0.1)
+    except KeyboardInterrupt:
+        pass
+    with open(out, "w") as f:
+        json.dump(got, f)
+""")
+
+
+class Procs:
+    def __init__(self, python, env):
+        self.python, self.env, self.procs = python, env, []
+
+    def start(self, *args):
+        p = subprocess.Popen([self.python, *args], env=self.env, cwd=REPO_ROOT, text=True,
+                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                             stdin=subprocess.DEVNULL, start_new_session=True)
+        self.procs.append(p)
+        return p
+
+    def wait_line(self, p, word, timeout=60.0):
+        t0 = time.monotonic()
+        seen = []
+        while time.monotonic() - t0 < timeout:
+            line = p.stdout.readline()
+            seen.append(line)
+            if word in line:
+                return
+            if p.poll() is not None and not line:
+                break
+        pytest.fail(f"no '{word}': {''.join(seen)[-2000:]}")
+
+    def close(self):
+        for p in self.procs:
+            if p.poll() is None:
+                os.killpg(p.pid, signal.SIGINT)
+                try:
+                    p.wait(10)
+                except subprocess.TimeoutExpired:
+                    os.killpg(p.pid, signal.SIGKILL)
+                    p.wait()
+            if p.stdout:
+                p.stdout.close()
+
+
+@pytest.fixture
+def procs(venv_python, ros_env):
+    ps = Procs(venv_python, ros_env)
+    yield ps
+    ps.close()
+
+
+def test_fit_node_estimates_publishes_and_pushes(procs, tmp_path):
+    ns = f"fit{os.getpid()}"
+    patient = Params().replace(circulation={"R_pa": 0.30}, heart_rate={"H_c": 60.0})
+    data = vital_signs_recording([PatientPhase(0.0, patient)], duration=640.0, seed=8)
+    csv = tmp_path / "vitals.csv"
+    write_vital_signs(data, csv)
+    heard = tmp_path / "heard.json"
+    log = tmp_path / "updates.jsonl"
+    ros_args = ["--ros-args", "-r", f"__ns:=/{ns}"]
+    ctrl = procs.start("-c", CONTROLLER, ns, str(heard))
+    procs.wait_line(ctrl, "ready")
+    process = procs.start("-m", "copd_twin.nodes.process_node", *ros_args)
+    procs.wait_line(process, "ready", timeout=90)
+    fit = procs.start("-m", "copd_twin.nodes.fit_node", *ros_args, "-p", "exit_after:=2",
+                      "-p", f"log_file:={log}", "-p", "targets:=[controller,process,actuator]")
+    procs.wait_line(fit, "fit node ready")
+    pub = procs.start("-c", PUBLISHER, ns, str(csv))
+    out, _ = pub.communicate(timeout=120)
+    assert pub.returncode == 0, out[-2000:]
+    try:
+        out, _ = fit.communicate(timeout=240)
+    except subprocess.TimeoutExpired:
+        pytest.fail("the fit node did not finish its two updates")
+    assert fit.returncode == 0, out[-3000:]
+    assert out.count("update ") >= 2
+
+    ups = [json.loads(line) for line in log.read_text().splitlines()]
+    assert len(ups) == 2
+    last = ups[-1]
+    assert last["t"] == pytest.approx(601.0, abs=1.0)
+    for name, true in (("circulation.R_pa", 0.30), ("heart_rate.H_c", 60.0)):
+        e = last["estimates"][name]
+        assert e["identifiable"] and abs(e["value"] - true) <= 0.05 * true, (name, e)
+    # the writable controller took H_c, the real process block refused R_pa (read-only)
+    assert last["pushed"]["heart_rate.H_c"]["controller"] == "ok"
+    assert last["pushed"]["circulation.R_pa"]["process"].startswith("refused")
+    assert "read-only" in last["pushed"]["circulation.R_pa"]["process"]
+    assert "circulation.R_pa" not in str(last["pushed"].get("heart_rate.H_c"))
+    # published on fit/estimates, and the controller saw the new H_c
+    procs.close()
+    got = json.loads(heard.read_text())
+    assert len(got["estimates"]) == 2
+    st = got["estimates"][-1]
+    assert float(st["heart_rate.H_c"]["value"]) == pytest.approx(
+        last["estimates"]["heart_rate.H_c"]["value"])
+    assert st["heart_rate.H_c"]["pushed.controller"] == "ok"
+    assert [n for n, _ in got["set"]] == ["heart_rate.H_c", "heart_rate.H_c"]
+    assert got["set"][-1][1] == pytest.approx(last["estimates"]["heart_rate.H_c"]["value"])
