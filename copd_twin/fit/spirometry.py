@@ -179,7 +179,7 @@ def initial_guess(data: SpirometryData, problem: SpirometryProblem) -> dict:
 
 def fit_spirometry(data: SpirometryData, base: Params | None = None,
                    protocol: Spirometry | None = None, predicted_fev1: float | None = None,
-                   refreshes: int = 3, max_nfev: int = 40, profiles: bool = False,
+                   refreshes: int = 2, max_nfev: int = 12, profiles: bool = False,
                    **sigmas) -> SpirometryFit:
     """Fit (alpha, E_T, V_0) to a recording; see the module docstring."""
     start = time.perf_counter()
@@ -190,17 +190,19 @@ def fit_spirometry(data: SpirometryData, base: Params | None = None,
     theta0 = initial_guess(data, sp)
     theta = np.array([theta0[n] for n in NAMES])
     result = None
+    scale = prob.scale
     for round_ in range(refreshes + 1):
         sp.model.refresh(sp.theta_dict(theta))
         prob._memo.clear()
-        tol = 1e-4 if round_ == 0 else 1e-6
-        result = fit(prob, theta, max_nfev=max_nfev, ftol=tol, xtol=tol)
+        first = round_ == 0
+        result = fit(prob, theta, max_nfev=max_nfev if first else max(max_nfev // 2, 4),
+                     ftol=1e-3 if first else 1e-5, xtol=1e-3 if first else 1e-5)
         se = np.array([e.se for e in result.estimates.values()])
-        moved = np.abs(result.theta - theta) / np.maximum(se, 1e-12)
+        moved = np.abs(result.theta - theta)
         theta = result.theta
-        if round_ > 0 and np.all(moved < 0.1):
+        if not first and np.all((moved < 0.2 * se) | (moved < 1e-3 * scale)):
             break
-    # the last fit's cache was at its starting point, less than 0.1 se from the estimate: its
+    # the last fit's cache was at its starting point, less than 0.2 se from the estimate: its
     # Jacobian and intervals are those of the full run there
     final = result
     if profiles:
