@@ -203,3 +203,39 @@ def test_window_gaps_and_unknown_series_are_reported(tmp_path):
     assert static["/controller/other/new_state"]["SeriesLines:names"] == ["new_state [s]"]
     assert data["/events/twin"][0] == 1                     # window 1 missing
     assert data["/events/diagnostics"][0] == 1              # logged once
+
+
+def test_raw_cdr_decoding_matches_the_ros_deserialization():
+    """The viz node decodes windows from their CDR bytes (copd_twin.viz.cdr)."""
+    import array
+    serialization = pytest.importorskip("rclpy.serialization")
+    msgs = pytest.importorskip("copd_twin_msgs.msg")
+    from copd_twin.viz import cdr
+    loop = ClosedLoop()
+    res = loop.step()
+    res = loop.step()                                         # window 1
+    for topic, arrays in res["signals"].items():
+        cls = {"blood_gases": msgs.BloodGases, "sensed_gases": msgs.SensedGases,
+               "drive": msgs.RespiratoryDrive, "actuation": msgs.Actuation}[topic]
+        m = cls()
+        m.window.stamp.sec, m.window.stamp.nanosec = 1, 500
+        m.window.index, m.window.sample_period, m.window.n_samples = 1, DT, N
+        for f, a in arrays.items():
+            setattr(m, f, array.array("d", np.asarray(a, dtype=float).tobytes()))
+        w = cdr.decode_signal(topic, serialization.serialize_message(m))
+        assert (w.t0, w.dt, w.n, w.index) == (1 + 500e-9, DT, N, 1)
+        for j, f in enumerate(w.names):
+            np.testing.assert_array_equal(w.data[j], arrays[f])
+    for block, mon in res["monitors"].items():
+        if not mon.shape[0]:
+            continue
+        blk = loop.blocks[block]
+        m = msgs.SignalWindow(block=block, names=list(blk.monitor_names),
+                              units=[u for _, u in blk.monitors])
+        m.window.index, m.window.sample_period, m.window.n_samples = 1, DT, N
+        m.data = array.array("d", mon.reshape(-1).tobytes())
+        for _ in range(2):                                    # decoded, then from the cache
+            w = cdr.decode_signal_window(serialization.serialize_message(m))
+            assert w.block == block and w.names == blk.monitor_names
+            assert w.units == tuple(u for _, u in blk.monitors)
+            np.testing.assert_array_equal(w.data, mon)

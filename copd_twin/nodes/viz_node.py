@@ -90,7 +90,8 @@ class VizNode(TwinNode):
             kind, key = messages.classify(topic)
             track = [-1, offset]
             sub = self.create_subscription(message_class(name), topic,
-                                           self._handler(kind, key, track=track), QOS_LOOP)
+                                           self._raw_handler(kind, key, track), QOS_LOOP,
+                                           raw=True)
             self.last_index[sub.topic_name] = track
         self.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC,
                                  self._handler("diagnostics", "diagnostics"), QOS_DIAGNOSTICS)
@@ -129,18 +130,25 @@ class VizNode(TwinNode):
         # observer/<signal>: one topic per signal; subscribe to those the observer announces
         # (not known in advance), so they are left to a later version of this node.
 
-    def _handler(self, kind: str, key: str, units=None, track=None):
-        """Callback of one topic; ``track`` = [last window index, index offset]."""
+    def _raw_handler(self, kind: str, key: str, track: list):
+        """Callback of a windowed topic (CDR bytes); ``track`` = [last index, index offset]."""
+        messages, log = self.messages, self.log
+
+        @guarded
+        def on_raw(node, raw):
+            index = messages.log_raw(log, kind, key, raw)
+            node.received += 1
+            track[0] = max(track[0], index)
+        return lambda raw: on_raw(self, raw)
+
+    def _handler(self, kind: str, key: str, units=None):
+        """Callback of a topic of another kind (deserialized message)."""
         messages, log = self.messages, self.log
 
         @guarded
         def on_message(node, msg):
             messages.dispatch(log, kind, key, msg, node.sim_time, units)
             node.received += 1
-            if track is not None:
-                w = msg.window
-                track[0] = max(track[0], int(w.index))
-                node.sim_time = max(node.sim_time, w.stamp.sec + w.stamp.nanosec * 1e-9)
         return lambda msg: on_message(self, msg)
 
     @guarded
@@ -186,6 +194,10 @@ class VizNode(TwinNode):
     def close(self) -> None:
         if self.log is not None:
             self.log.close()
+            cpu = time.process_time()
+            self.get_logger().info(
+                f"logged {self.log.windows} windows ({self.received} messages); process CPU "
+                f"{cpu:.2f} s = {1e3 * cpu / max(1, self.log.windows):.2f} ms per block window")
             import rerun as rr
             rr.disconnect(recording=self.rec)
             self.log = None

@@ -122,6 +122,8 @@ class TwinLogger:
         self._last_index = {}          # source -> last window index seen
         self._means = {}               # source -> {key: window summary} (graph labels, alerts)
         self._summary_plans = {}       # (source, names) -> ([(key, row, reducer)], positions)
+        self._offsets = {}             # (n, stride, first, dt) -> sample times from t0
+        self._strides = {}             # (tier, dt) -> stride
         self._pending = {}             # window start step -> {source: (t0, dt, {name: array})}
         self._joined = set()           # sources seen by _join
         self.breaths = BreathDetector()
@@ -206,7 +208,11 @@ class TwinLogger:
             stride = self._stride(tier, dt)
             first = (-k0) % stride      # keep the steps k with k % stride == 0
             if first < n:
-                buf.t.append(t0 + dt * np.arange(first, n, stride))
+                key = (n, stride, first, dt)
+                offsets = self._offsets.get(key)
+                if offsets is None:
+                    offsets = self._offsets[key] = dt * np.arange(first, n, stride)
+                buf.t.append(t0 + offsets)
                 x = data[buf.rows, first::stride]      # fancy rows: a copy; a slice: a view
                 buf.x.append(x.copy() if x.base is not None else x)
         self._derive(source, t0, dt, names, data, k0)
@@ -220,8 +226,12 @@ class TwinLogger:
         self.log_window(source, t0, dt, names, np.array([arrays[k] for k in names]), **kw)
 
     def _stride(self, tier: str, dt: float) -> int:
-        rate = self.rates[tier]
-        return 1 if not rate else max(1, int(round(1.0 / (rate * dt))))
+        stride = self._strides.get((tier, dt))
+        if stride is None:
+            rate = self.rates[tier]
+            stride = 1 if not rate else max(1, int(round(1.0 / (rate * dt))))
+            self._strides[(tier, dt)] = stride
+        return stride
 
     def _source_buffers(self, source, names, units):
         key = (source, names)

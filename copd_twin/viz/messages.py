@@ -163,6 +163,17 @@ def log_measured(log, stream: str, msg, units: dict | None = None) -> None:
                 log.log_waveform(path, t, period, a, f"{name} [{unit}]")
 
 
+RAW_KINDS = ("signal", "monitor")     # decoded from their CDR bytes (copd_twin.viz.cdr)
+
+
+def log_raw(log, kind: str, key: str, raw) -> int:
+    """Log a serialized loop signal or SignalWindow; return its window index."""
+    from . import cdr
+    w = cdr.decode_signal(key, raw) if kind == "signal" else cdr.decode_signal_window(raw)
+    log.log_window(w.block or key, w.t0, w.dt, w.names, w.data, index=w.index, units=w.units)
+    return w.index
+
+
 def dispatch(log, kind: str, key: str, msg, t: float | None = None, units=None) -> None:
     """Log a message of a topic classified by :func:`classify`."""
     if kind == "signal":

@@ -85,8 +85,11 @@ def replay_mcap(path: str, log: TwinLogger, namespace: str | None = None,
         conns = [c for c in reader.connections if c.id in wanted]
         for conn, timestamp, raw in reader.messages(connections=conns):
             kind, key = wanted[conn.id]
-            msg = reader.deserialize(raw, conn.msgtype)
-            messages.dispatch(log, kind, key, msg, timestamp * 1e-9, units)
+            if kind in messages.RAW_KINDS:
+                messages.log_raw(log, kind, key, raw)
+            else:
+                msg = reader.deserialize(raw, conn.msgtype)
+                messages.dispatch(log, kind, key, msg, timestamp * 1e-9, units)
             count += 1
             if progress and count % 200 == 0:
                 progress(count)
