@@ -1,0 +1,124 @@
+"""Benchmark of the visualization cost: the same run with and without Rerun logging.
+
+1. Distributed twin (``copd-twin launch``, lockstep, healthy preset): without viz (``--no-viz``)
+   against the viz node sending to the served 127.0.0.1 viewer (the default of launch) and to
+   an .rrd file (``--rerun-save --no-viewer``). Speed = sim seconds per wall second between the
+   coordinator's start and its last window (as bench_distributed.py).
+2. In-process ClosedLoop: ``run(record=False)`` against the same loop logging every window to a
+   Rerun recording (``rr.save`` file sink, and a memory sink), through TwinLogger.
+
+Runs are interleaved (plain, viz, plain, viz, ...) and the medians compared, so that the load
+of this shared machine hits both alike. Target (issue): viz costs at most 10 % of the speed.
+
+    .venv/bin/python bench/bench_viz.py [--sim 120] [--repeat 3] [--skip-distributed]
+"""
+
+import argparse
+import os
+import re
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import rerun as rr
+
+from copd_twin.model.loop import ClosedLoop
+from copd_twin.viz.logger import TwinLogger, log_loop
+from copd_twin.viz.server import free_port
+
+ROOT = Path(__file__).resolve().parents[1]
+DONE = re.compile(r"done: ([\d.]+) s sim in ([\d.]+) s wall")
+TARGET = 0.10
+
+
+def distributed(sim: float, viz: str) -> float:
+    """Speed [x real time] of one lockstep run; viz: none | serve | file."""
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    env.setdefault("ROS_DOMAIN_ID", str(20 + os.getpid() % 80))
+    cmd = [sys.executable, "-m", "copd_twin.launch", "--duration", str(sim), "--mode",
+           "lockstep", "--preset", "healthy"]
+    with tempfile.TemporaryDirectory() as tmp:
+        if viz == "none":
+            cmd.append("--no-viz")
+        elif viz == "serve":
+            cmd += ["--rerun-port", str(free_port()), "--rerun-web-port", str(free_port())]
+        else:
+            cmd += ["--rerun-save", str(Path(tmp) / "bench.rrd"), "--no-viewer"]
+        res = subprocess.run(cmd, env=env, capture_output=True, text=True, cwd=ROOT,
+                             stdin=subprocess.DEVNULL)
+    done = DONE.search(res.stdout)
+    if res.returncode != 0 or not done:
+        sys.exit(f"distributed run failed (exit {res.returncode}):\n{res.stdout}{res.stderr}")
+    return float(done.group(1)) / float(done.group(2))
+
+
+def in_process(sim: float, sink: str) -> float:
+    """Speed [x real time] of the in-process loop; sink: none | file | memory."""
+    with tempfile.TemporaryDirectory() as tmp:
+        loop = ClosedLoop()
+        if sink == "none":
+            t = time.perf_counter()
+            loop.run(sim, record=False)
+            return sim / (time.perf_counter() - t)
+        rec = rr.RecordingStream("copd_twin_bench")
+        if sink == "file":
+            rec.save(str(Path(tmp) / "bench.rrd"))
+        else:
+            rec.memory_recording()
+        t = time.perf_counter()
+        log = TwinLogger(rec)
+        log_loop(log, loop, sim)
+        log.close()
+        speed = sim / (time.perf_counter() - t)
+        rr.disconnect(recording=rec)
+        return speed
+
+
+def compare(label: str, runs: dict, base: str = "none") -> bool:
+    ok = True
+    ref = statistics.median(runs[base])
+    print(f"{label}: without viz {ref:.0f} x real time (median of {len(runs[base])}: "
+          + ", ".join(f"{x:.0f}" for x in runs[base]) + ")")
+    for name, xs in runs.items():
+        if name == base:
+            continue
+        med = statistics.median(xs)
+        cost = 1.0 - med / ref
+        ok &= cost <= TARGET
+        print(f"  with viz ({name}): {med:.0f} x real time ("
+              + ", ".join(f"{x:.0f}" for x in xs) + f"): cost {cost:+.1%} of the speed "
+              f"({'ok' if cost <= TARGET else 'over'} the {TARGET:.0%} target)")
+    return ok
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sim", type=float, default=120.0, help="sim seconds per distributed run")
+    ap.add_argument("--sim-in-process", type=float, default=200.0)
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--skip-distributed", action="store_true")
+    args = ap.parse_args()
+    ok = True
+    ClosedLoop().run(5.0, record=False)                       # load the numba kernels
+    in_process(5.0, "file")                                   # and rerun's lazy imports
+    runs = {"none": [], "file": [], "memory": []}
+    for _ in range(args.repeat):
+        for sink in runs:
+            runs[sink].append(in_process(args.sim_in_process, sink))
+    ok &= compare(f"in-process loop, {args.sim_in_process:g} s", runs)
+    if not args.skip_distributed:
+        runs = {"none": [], "serve": [], "file": []}
+        for _ in range(args.repeat):
+            for viz in runs:
+                runs[viz].append(distributed(args.sim, viz))
+        ok &= compare(f"distributed lockstep, {args.sim:g} s", runs)
+    print(f"machine: {os.cpu_count()} cores, load average "
+          + " ".join(f"{x:.1f}" for x in os.getloadavg()))
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
