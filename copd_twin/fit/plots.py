@@ -24,7 +24,7 @@ def spirometry_figure(fit, path) -> None:
     """Measured vs fitted (and healthy twin): volume-time and flow-volume panels, PNG."""
     plt = _pyplot()
     data, fitted, ref = fit.data, fit.fitted, fit.reference
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.5))
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 5.4))
     exp = data.expiration()
     if exp is not None:
         t, e = exp
@@ -32,7 +32,7 @@ def spirometry_figure(fit, path) -> None:
         # flow of the measured curve: derivative of the volume smoothed over 50 ms
         if data.kind != "flow-volume" and t.size > 10:
             dtm = np.median(np.diff(t))
-            k = max(1, int(round(0.05 / dtm)))
+            k = max(1, int(round(0.1 / dtm)))
             es = np.convolve(e, np.ones(k) / k, mode="same")
             ax2.plot(es[k:-k], np.gradient(es, t)[k:-k], ".", ms=2, color="0.4",
                      label="measured (d volume / dt)")
@@ -54,11 +54,11 @@ def spirometry_figure(fit, path) -> None:
     ax2.legend(loc="upper right", fontsize=8)
     ax2.set_title("flow-volume")
     m = fitted.metrics()
-    ax2.text(0.98, 0.55, _estimate_text(fit.result) + f"\nFEV1/FVC (fit) {m['fev1_fvc']:.2f}\n"
-             + fit.gold["text"], transform=ax2.transAxes, ha="right", va="top", fontsize=7,
-             bbox=dict(fc="white", ec="0.8"))
+    fig.text(0.5, 0.01, _estimate_text(fit.result).replace("\n", ";   ")
+             + f"\nFEV1/FVC (fit) {m['fev1_fvc']:.2f};   " + fit.gold["text"],
+             ha="center", va="bottom", fontsize=8, bbox=dict(fc="white", ec="0.8"))
     fig.suptitle(f"Spirometry fit: {data.source or 'recording'}", fontsize=10)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.09, 1, 1))
     fig.savefig(path, dpi=120)
     plt.close(fig)
 
