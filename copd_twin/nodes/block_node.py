@@ -10,8 +10,9 @@ Window discipline: windows are advanced strictly in index order, k = 0, 1, ...; 
 window k is held until the node may advance it. A message that repeats a window (``duplicate``),
 skips ahead (``out_of_order``) or is unusable (``wrong_n_samples``, ``wrong_length``,
 ``wrong_sample_period``, ``wrong_stamp``, ``non_finite``) is rejected: counted per reason on
-``diagnostics`` and dropped; the node keeps waiting for the right window. Windows at or after
-the end of the run (``windows`` of the coordinator) are ignored (``after_end``).
+``diagnostics`` and dropped; the node keeps waiting for the right window. The window after
+the end of the run (the process's output of the last window, blood gases of window
+``windows``) is not advanced.
 
 A leading block (one with ``initial_output``: the process, whose output of window k is the
 blood gases of window k + 1) publishes the initial output when the coordinator starts the run,
@@ -160,8 +161,7 @@ class BlockNode(TwinNode):
         if self.pending is None or self.n_windows is None:
             return
         if self.k >= self.n_windows:
-            self.counts["after_end"] += 1
-            self.pending = None
+            self.pending = None          # the process's output of the last window: not used
             return
         if self.leading and self.clock_ns < self.k * self.window_ns:
             return

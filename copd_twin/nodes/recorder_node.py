@@ -17,6 +17,7 @@ Message timestamps are the recorder's sim time (``/clock``) at reception.
 
 from __future__ import annotations
 
+import functools
 import os
 import shutil
 import sys
@@ -131,16 +132,14 @@ class RecorderNode(TwinNode):
                                f"to {self.bag.path}")
 
     def _record(self, msg_type, topic: str, type_name: str, qos, offset=None) -> None:
-        holder = {}
-        sub = self.create_subscription(
-            msg_type, topic, lambda raw: self.on_raw(holder["conn"], holder["topic"], raw),
-            qos, raw=True)
-        holder["topic"] = sub.topic_name
-        holder["conn"] = self.bag.add(sub.topic_name, type_name)
+        name = self.resolve_topic_name(topic)          # namespaced and remapped
+        conn = self.bag.add(name, type_name)
+        self.create_subscription(msg_type, topic, functools.partial(self.on_raw, conn, name),
+                                 qos, raw=True)
         if offset is not None:
-            self.last_index[sub.topic_name] = [-1, offset]
+            self.last_index[name] = [-1, offset]
         elif msg_type is Clock:
-            self.clock_topic = sub.topic_name
+            self.clock_topic = name
 
     @guarded
     def on_raw(self, conn, topic: str, raw: bytes) -> None:
