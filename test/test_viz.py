@@ -239,3 +239,47 @@ def test_raw_cdr_decoding_matches_the_ros_deserialization():
             assert w.block == block and w.names == blk.monitor_names
             assert w.units == tuple(u for _, u in blk.monitors)
             np.testing.assert_array_equal(w.data, mon)
+
+
+def test_measurements_observations_and_alerts_are_logged(tmp_path):
+    from types import SimpleNamespace as NS
+    from copd_twin.viz import messages
+    path = tmp_path / "measured.rrd"
+    rec = rr.RecordingStream("copd_twin")
+    rec.save(str(path))
+    log = TwinLogger(rec)
+    stamp = NS(sec=10, nanosec=0)
+    units = messages.stream_units()
+    for topic, msg in (
+            ("/measured/pulse_oximetry", NS(header=NS(stamp=stamp), spo2=93.0,
+                                            pulse_rate=float("nan"))),
+            ("/measured/capnography", NS(header=NS(stamp=stamp), etco2=38.0,
+                                         respiratory_rate=14.0, sample_period=0.1,
+                                         co2=np.linspace(0, 38, 20))),
+            ("/observer/spo2", NS(header=NS(stamp=stamp), signal="spo2", unit="%", status=0,
+                                  measured=93.0, predicted=95.0, residual=-2.0)),
+            ("/alerts", NS(header=NS(stamp=stamp), name="spo2_low", state=1, severity=1,
+                           text="SpO2 86.0 % < 90 %"))):
+        kind, key = messages.classify(topic)
+        messages.dispatch(log, kind, key, msg, 10.0, units)
+    log.close()
+    rr.disconnect(recording=rec)
+    data, static = read_rrd(path)
+    assert data["/measured/pulse_oximetry/spo2"][0] == 1
+    assert "/measured/pulse_oximetry/pulse_rate" not in data          # NaN: not measured
+    assert static["/measured/pulse_oximetry/spo2"]["SeriesPoints:names"] == ["spo2 [%]"]
+    rows, t0, t1 = data["/measured/capnography/co2"]
+    assert rows == 20 and t0 == pytest.approx(10.0) and t1 == pytest.approx(11.9)
+    assert data["/measured/observer/spo2"][0] == 1
+    assert data["/events/alerts"][0] == 1
+
+
+def test_topics_are_classified_in_a_namespace():
+    from copd_twin.viz.messages import classify
+    assert classify("/p1/blood_gases", "p1") == ("signal", "blood_gases")
+    assert classify("/p1/process/monitor", "p1") == ("monitor", "process")
+    assert classify("/p1/diagnostics", "p1") == ("diagnostics", "diagnostics")
+    assert classify("/p1/clock", "p1") == ("clock", "clock")
+    assert classify("/p1/measured/heart_rate", "p1") == ("measured", "heart_rate")
+    assert classify("/p1/observer/spo2", "p1") == ("observation", "spo2")
+    assert classify("/rosout") is None

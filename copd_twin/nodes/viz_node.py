@@ -2,9 +2,9 @@
 
 A participant of the run (status handshake of :mod:`.common`) that only reads: the loop
 signals and every ``<block>/monitor`` (QoS as the writers: reliable, KEEP_ALL), ``diagnostics``,
-``twin_status``, ``/clock`` and, where their message types exist, the measurement streams
-(``measured/<stream>``), the observer's ``alerts`` and ``observer/<signal>`` (best effort,
-which matches any writer). Everything is handed to :class:`copd_twin.viz.logger.TwinLogger`
+``twin_status``, ``/clock``, the measurement streams (``measured/<stream>``) and the observer's
+``observer/<signal>`` (best effort, which matches any writer) and ``alerts`` (as the observer
+writes them: reliable, transient local). Everything is handed to :class:`copd_twin.viz.logger.TwinLogger`
 (no Rerun calls here); it buffers windows and a wall-time timer flushes them.
 
 Parameters: ``rerun_connect`` (gRPC URL of a running viewer or server, e.g. the one
@@ -25,9 +25,9 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
 from ..model.config import ConfigError, load_scenario
-from .common import (CLOCK_TOPIC, DIAGNOSTICS_TOPIC, MSG_PACKAGE, QOS_CLOCK, QOS_DIAGNOSTICS,
-                     QOS_LOOP, QOS_STATUS_READER, STATUS_TOPIC, TwinNode, guarded,
-                     message_class, run_node, window_topics)
+from .common import (CLOCK_TOPIC, DIAGNOSTICS_TOPIC, QOS_CLOCK, QOS_DIAGNOSTICS, QOS_LOOP,
+                     QOS_STATUS_READER, STATUS_TOPIC, TwinNode, guarded, message_class,
+                     run_node, window_topics)
 from .parameters import declare, declare_double, declare_string
 
 DRAIN_TIMEOUT = 5.0       # s (wall) after 'done' to wait for the last windows in flight
@@ -109,26 +109,22 @@ class VizNode(TwinNode):
             ([f"viewer {connect}"] if connect else []) + ([f"file {save}"] if save else [])))
 
     def _extra_subscriptions(self) -> None:
-        """Measurement streams, observer alerts and observations, where the types exist."""
-        import importlib
+        """Measurement streams, the observer's observations and alerts (copd_twin.streams)."""
         try:
-            msgs = importlib.import_module(f"{MSG_PACKAGE}.msg")
+            from ..streams.ros import QOS_ALERTS
+            from ..streams.spec import DEVICES
+            from ..streams.topics import ALERTS_TOPIC, observation_topic, observed_signals
         except ImportError:
             return
-        from .recorder_node import msg_dir
-        try:
-            units = self.messages.stream_units(msg_dir())
-        except (ConfigError, OSError):
-            units = {}
-        topics = [(f"measured/{s}", t, "measured", s)
-                  for s, t in self.messages.STREAM_TYPES.items()]
-        topics.append(("alerts", "Alert", "alert", "alerts"))
-        for topic, type_name, kind, key in topics:
-            if hasattr(msgs, type_name):
-                self.create_subscription(getattr(msgs, type_name), topic,
-                                         self._handler(kind, key, units), QOS_ANY)
-        # observer/<signal>: one topic per signal; subscribe to those the observer announces
-        # (not known in advance), so they are left to a later version of this node.
+        units = self.messages.stream_units()
+        for device in DEVICES.values():
+            self.create_subscription(message_class(device.message), device.topic,
+                                     self._handler("measured", device.name, units), QOS_ANY)
+        for signal in observed_signals():
+            self.create_subscription(message_class("Observation"), observation_topic(signal),
+                                     self._handler("observation", signal), QOS_ANY)
+        self.create_subscription(message_class("Alert"), ALERTS_TOPIC,
+                                 self._handler("alert", ALERTS_TOPIC), QOS_ALERTS)
 
     def _raw_handler(self, kind: str, key: str, track: list):
         """Callback of a windowed topic (CDR bytes); ``track`` = [last index, index offset]."""

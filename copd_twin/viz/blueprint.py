@@ -14,6 +14,8 @@ paths of :mod:`.entities` (which mirror the block diagram). Tabs:
   bicarbonate, the arterial transport delay;
 - **Spirometry**: the flow-volume loop (tidal and forced), volume and airflow over time;
 - **Blocks**: every series by block (sensor, controller, actuator), for modellers;
+- **Measured**: the measurement streams beside the twin's values, and the observer's
+  predictions and residuals;
 - **Events** and **Glossary** (every series with its paper symbol, unit and equation).
 
 Live mode: every time-series view scrolls with the time cursor (its visible range is relative to
@@ -166,7 +168,19 @@ def build_blueprint(live: bool = True, wave_window: float = WAVE_WINDOW,
             tr("Vasodilation tau [1]", "actuator/actuation/vasodilation"),
             tr("Heart rate applied [1/min]", "actuator/heart/rate"), name="actuator"),
         name="Blocks")
-    tabs = rrb.Tabs(overview, breathing, circulation, blood, spirometry, blocks,
+    measured = rrb.Grid(
+        tr("SpO2 measured, SaO2 of the twin [%]", "measured/pulse_oximetry/spo2",
+           "process/circulation/saturation"),
+        tr("Heart rate measured, of the twin [1/min]", "measured/heart_rate/heart_rate",
+           "measured/pulse_oximetry/pulse_rate", "controller/drive/heart_rate"),
+        tr("Arterial blood gas measured, of the twin [mmHg]", "measured/blood_gas/pao2",
+           "measured/blood_gas/paco2", "process/circulation/arterial_gases/**"),
+        tr("End-tidal CO2 measured, alveolar pCO2 of the twin [mmHg]",
+           "measured/capnography/etco2", "process/lungs/alveolar_gases/CO2"),
+        tr("Observer: measured, predicted, residual", "measured/observer/**"),
+        tr("Every measurement stream", "measured/**"),
+        grid_columns=2, name="Measured")
+    tabs = rrb.Tabs(overview, breathing, circulation, blood, spirometry, blocks, measured,
                     rrb.Horizontal(graph(), events(), name="Control loop and events"),
                     rrb.TextDocumentView(name="Glossary", origin="glossary"),
                     name="copd_twin")

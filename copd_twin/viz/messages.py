@@ -20,8 +20,6 @@ from __future__ import annotations
 
 import json
 import math
-import re
-from pathlib import Path
 
 import numpy as np
 
@@ -133,34 +131,34 @@ def log_observation(log, signal: str, msg) -> None:
                       f"residual [{msg.unit}]"], values)
 
 
-def message_fields(msg) -> list:
-    """Field names of an rclpy or rosbags message."""
-    if hasattr(msg, "get_fields_and_field_types"):
-        return list(msg.get_fields_and_field_types())
-    fields = getattr(msg, "__dataclass_fields__", None)
-    return list(fields) if fields else [k for k in vars(msg) if not k.startswith("_")]
-
-
 def log_measured(log, stream: str, msg, units: dict | None = None) -> None:
-    """A measurement stream message: every float field is a series of
-    ``measured/<stream>/<field>`` at header.stamp; float arrays with ``sample_period`` are
-    waveforms (sample i at stamp + i sample_period). NaN fields (not measured) are skipped."""
-    units = units or {}
+    """A measurement stream message (``measured/<stream>``, :data:`copd_twin.streams.spec.
+    DEVICES`): its scalar fields are series ``measured/<stream>/<field>`` at header.stamp, its
+    waveforms (sample i at stamp + i sample_period) too. NaN (not measured) is skipped."""
+    from ..streams.spec import DEVICES
+    device = DEVICES.get(stream)
+    if device is None:
+        return
+    units = units if units is not None else stream_units().get(stream, {})
     t = stamp_seconds(msg.header.stamp)
+    for name, _signal in device.scalars:
+        value = float(getattr(msg, name))
+        if math.isfinite(value):
+            log.log_measured(t, f"{MEASURED}/{stream}/{name}",
+                             [f"{name} [{units.get(name, '?')}]"], [value])
     period = float(getattr(msg, "sample_period", 0.0) or 0.0)
-    for name in message_fields(msg):
-        if name in ("header", "sample_period"):
-            continue
-        value = getattr(msg, name)
-        unit = units.get(name, "?")
-        path = f"{MEASURED}/{stream}/{name}"
-        if isinstance(value, float):
-            if math.isfinite(value):
-                log.log_measured(t, path, [f"{name} [{unit}]"], [value])
-        elif period > 0 and not isinstance(value, (str, bytes)) and hasattr(value, "__len__"):
-            a = _floats(value)
-            if a.size:
-                log.log_waveform(path, t, period, a, f"{name} [{unit}]")
+    for name, _signal in device.waveforms:
+        a = _floats(getattr(msg, name))
+        if period > 0 and a.size:
+            log.log_waveform(f"{MEASURED}/{stream}/{name}", t, period, a,
+                             f"{name} [{units.get(name, '?')}]")
+
+
+def stream_units() -> dict:
+    """``{stream: {field: unit}}`` of the measurement streams (units of their signals)."""
+    from ..streams.spec import DEVICES, SIGNALS
+    return {d.name: {f: SIGNALS[sig].unit for f, sig in d.scalars + d.waveforms
+                     if sig in SIGNALS} for d in DEVICES.values()}
 
 
 RAW_KINDS = ("signal", "monitor")     # decoded from their CDR bytes (copd_twin.viz.cdr)
@@ -190,38 +188,7 @@ def dispatch(log, kind: str, key: str, msg, t: float | None = None, units=None) 
         log_observation(log, key, msg)
     elif kind == "measured":
         log_measured(log, key, msg, (units or {}).get(key))
-    elif kind == "clock":
-        pass                         # the viz node logs the real-time factor itself
-
-
-# --- units of the measurement messages, from the comments of msg/*.msg --------------------
-_FIELD = re.compile(r"^\s*float64(?:\[\])?\s+(\w+)\s*#\s*([^,]+),")
-STREAM_TYPES = {"pulse_oximetry": "PulseOximetry", "capnography": "Capnography",
-                "spirometry": "Spirometry", "blood_gas": "ArterialBloodGas",
-                "pulmonary_artery_pressure": "PulmonaryArteryPressure",
-                "heart_rate": "HeartRate", "inspired_o2": "InspiredOxygen"}
-
-
-def field_units(msg_file: Path) -> dict:
-    """``{field: unit}`` from a .msg file's comments (``float64 spo2  # %, ...``)."""
-    out = {}
-    for line in Path(msg_file).read_text().splitlines():
-        m = _FIELD.match(line)
-        if m:
-            out[m.group(1)] = m.group(2).strip()
-    return out
-
-
-def stream_units(msg_dir: Path | None) -> dict:
-    """``{stream: {field: unit}}`` for the measurement streams whose .msg files exist."""
-    if msg_dir is None:
-        return {}
-    out = {}
-    for stream, name in STREAM_TYPES.items():
-        f = Path(msg_dir) / f"{name}.msg"
-        if f.is_file():
-            out[stream] = field_units(f)
-    return out
+    # 'clock': the viz node logs the real-time factor itself
 
 
 EVENT_PATHS = {k: f"{EVENTS}/{k}" for k in ("alerts", "diagnostics", "scenario", "twin")}

@@ -50,14 +50,6 @@ def _typestore():
         return None
 
 
-def _msg_dir():
-    try:
-        from ..nodes.recorder_node import msg_dir
-        return msg_dir()
-    except Exception:  # noqa: BLE001
-        return None
-
-
 def detect_namespace(topics) -> str:
     """The twin's namespace from the topic of its blood gases (``/ns/blood_gases`` -> ns)."""
     for t in topics:
@@ -72,7 +64,7 @@ def replay_mcap(path: str, log: TwinLogger, namespace: str | None = None,
     from rosbags.highlevel import AnyReader
     store = _typestore()
     kw = {"default_typestore": store} if store is not None else {}
-    units = messages.stream_units(_msg_dir())
+    units = messages.stream_units()
     count = 0
     with AnyReader([Path(path)], **kw) as reader:
         ns = detect_namespace(c.topic for c in reader.connections) if namespace is None \
