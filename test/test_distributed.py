@@ -299,6 +299,32 @@ def test_launcher_fails_when_a_node_is_killed(ros_env):
     assert not left, left
 
 
+def test_sigterm_stops_every_node_and_closes_the_bag(ros_env, tmp_path):
+    """SIGTERM (as Ctrl-C) to the launcher mid-run: all nodes stop, the bag is complete."""
+    bag = tmp_path / 'stopped.mcap'
+    proc = subprocess.Popen([COPD_TWIN, 'launch', '--duration', '600', '--mode', 'realtime',
+                             '--record', str(bag), '--no-viz'], env=ros_env, cwd=REPO_ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            stdin=subprocess.DEVNULL)
+    try:
+        wait_for_line(proc, r'running \d+ windows', 60)
+        nodes = {pid: cmd for pid, cmd in children_of(proc.pid).items() if '_node' in cmd}
+        assert len(nodes) == 6, nodes
+        time.sleep(2.5)
+        proc.send_signal(signal.SIGTERM)
+        out, _ = proc.communicate(timeout=40)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 128 + signal.SIGTERM, out
+    assert 'Traceback' not in out and 'died' not in out, out
+    left = [nodes[pid] for pid in nodes if Path(f'/proc/{pid}').exists()]
+    assert not left, left
+    windows, _ = read_bag(bag)                  # closed cleanly: readable, with the windows
+    assert len(windows['/sensed_gases']) >= 2, out
+
+
 def test_realtime_run_paces_the_clock_and_matches_too(ros_env, tmp_path):
     """Realtime at 5x: /clock ticks every ~10 ms of wall time, no window late, same data."""
     from copd_twin.model.config import load_params, load_scenario
