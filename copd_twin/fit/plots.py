@@ -71,6 +71,7 @@ def resting_figure(fit, path) -> None:
     fig, axes = plt.subplots(len(signals), 1, figsize=(9, 1.9 * len(signals) + 0.6),
                              sharex=True, squeeze=False)
     data = fit.data
+    units = {w.signal: w.unit for w in fit.windows}
     for ax, sig in zip(axes[:, 0], signals):
         ax.plot(data.t, data.signals[sig], ".", ms=1.5, color="0.75", label="samples")
         for w, pred in zip(fit.windows, fit.predicted):
@@ -79,7 +80,7 @@ def resting_figure(fit, path) -> None:
             mid = 0.5 * (w.t_from + w.t_to)
             ax.errorbar(mid, w.mean, yerr=1.96 * w.se, fmt="o", color="0.2", ms=3)
             ax.hlines(pred, w.t_from, w.t_to, color="C3", lw=2)
-        ax.set_ylabel(f"{sig}\n[{w.unit}]", fontsize=8)
+        ax.set_ylabel(f"{sig}\n[{units[sig]}]", fontsize=8)
     axes[-1, 0].set_xlabel("time [s]")
     axes[0, 0].set_title("window means: measured (dots, 95 % interval) and fitted twin (red)",
                          fontsize=9)

@@ -367,8 +367,9 @@ def fit_resting(data: VitalSigns, base: Params | None = None, names=NAMES,
     final = summarize(prob, theta, J=J)
     ridge = ("local estimate only: the hypoxic response is strongly nonlinear in the chemoreflex "
              "gains and the fit can stop on a secondary minimum along the co2_span-o2_gain "
-             "ridge (synthetic check: true 12 / 1.2 fitted as 9.6 / 1.34 with a similar "
-             "residual), so the interval understates the uncertainty")
+             "ridge (synthetic checks: true 12 / 1.2 fitted as 9.6 / 1.34 and 10.0 / 1.41, "
+             "residuals as small as at the truth), so the interval understates the "
+             "uncertainty")
     for k, n in enumerate(rp.names):
         if n.startswith("chemoreflex.") and n not in frozen:
             e = final.estimates[n]
