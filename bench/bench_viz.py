@@ -5,7 +5,8 @@
    an .rrd file (``--rerun-save --no-viewer``). Speed = sim seconds per wall second between the
    coordinator's start and its last window (as bench_distributed.py).
 2. In-process ClosedLoop: ``run(record=False)`` against the same loop logging every window to a
-   Rerun recording (``rr.save`` file sink, and a memory sink), through TwinLogger.
+   Rerun recording (``rr.save`` file sink, and a memory sink) with ``log_loop`` (TwinLogger in a
+   worker thread; for reference also in the loop's own thread, not part of the verdict).
 
 Runs are interleaved (plain, viz, plain, viz, ...) and the medians compared, so that the load
 of this shared machine hits both alike. Target (issue): viz costs at most 10 % of the speed.
@@ -56,7 +57,8 @@ def distributed(sim: float, viz: str) -> float:
 
 
 def in_process(sim: float, sink: str) -> float:
-    """Speed [x real time] of the in-process loop; sink: none | file | memory."""
+    """Speed [x real time] of the in-process loop; sink: none | file | memory (logging in a
+    worker thread, the default of log_loop) | file-serial (logging in the loop's thread)."""
     with tempfile.TemporaryDirectory() as tmp:
         loop = ClosedLoop()
         if sink == "none":
@@ -64,13 +66,13 @@ def in_process(sim: float, sink: str) -> float:
             loop.run(sim, record=False)
             return sim / (time.perf_counter() - t)
         rec = rr.RecordingStream("copd_twin_bench")
-        if sink == "file":
+        if sink.startswith("file"):
             rec.save(str(Path(tmp) / "bench.rrd"))
         else:
             rec.memory_recording()
         t = time.perf_counter()
         log = TwinLogger(rec)
-        log_loop(log, loop, sim)
+        log_loop(log, loop, sim, threaded=sink != "file-serial")
         log.close()
         speed = sim / (time.perf_counter() - t)
         rr.disconnect(recording=rec)
@@ -104,11 +106,13 @@ def main() -> int:
     ok = True
     ClosedLoop().run(5.0, record=False)                       # load the numba kernels
     in_process(5.0, "file")                                   # and rerun's lazy imports
-    runs = {"none": [], "file": [], "memory": []}
+    runs = {"none": [], "file": [], "memory": [], "file-serial": []}
     for _ in range(args.repeat):
         for sink in runs:
             runs[sink].append(in_process(args.sim_in_process, sink))
+    serial = {"none": runs["none"], "file-serial": runs.pop("file-serial")}
     ok &= compare(f"in-process loop, {args.sim_in_process:g} s", runs)
+    compare("  (for reference, logging in the loop's own thread)", serial)
     if not args.skip_distributed:
         runs = {"none": [], "serve": [], "file": []}
         for _ in range(args.repeat):

@@ -283,3 +283,27 @@ def test_topics_are_classified_in_a_namespace():
     assert classify("/p1/measured/heart_rate", "p1") == ("measured", "heart_rate")
     assert classify("/p1/observer/spo2", "p1") == ("observation", "spo2")
     assert classify("/rosout") is None
+
+
+def test_threaded_and_serial_logging_record_the_same(tmp_path):
+    got = []
+    for threaded in (True, False):
+        path = tmp_path / f"t{threaded}.rrd"
+        rec = rr.RecordingStream("copd_twin")
+        rec.save(str(path))
+        log = TwinLogger(rec)
+        log_loop(log, ClosedLoop(), 6.0, threaded=threaded)
+        log.close()
+        rr.disconnect(recording=rec)
+        got.append(read_rrd(path)[0])
+    assert got[0] == got[1]
+
+
+def test_an_error_in_the_logging_thread_reaches_the_caller():
+    class Broken(TwinLogger):
+        def log_window(self, *a, **kw):
+            raise RuntimeError("broken sink")
+    rec = rr.RecordingStream("copd_twin")
+    rr.memory_recording(recording=rec)
+    with pytest.raises(RuntimeError, match="broken sink"):
+        log_loop(Broken(rec), ClosedLoop(), 3.0)

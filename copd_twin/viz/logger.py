@@ -24,6 +24,8 @@ Usage with the in-process loop::
 from __future__ import annotations
 
 import operator
+import queue
+import threading
 import time
 from typing import Callable
 
@@ -39,6 +41,7 @@ RATE_HZ = 50.0           # display rate of waveform series (one point per pixel 
 TREND_RATE_HZ = 5.0      # display rate of slow series
 FLUSH_PERIOD = 0.25      # s of wall time between flushes
 RTF_PATH = "clock/real_time_factor"
+QUEUE_WINDOWS = 32       # windows a threaded log_loop may run ahead of its logging
 
 # control-loop graph: node positions as in the diagram of copd_twin.model.signals
 NODES = ("process", "sensor", "controller", "actuator")
@@ -480,18 +483,58 @@ def log_step(log: TwinLogger, result: dict, k: int, n: int, dt: float, names: di
             log.log_window(block, t0, dt, names[block], mon, index=k)
 
 
-def log_loop(log: TwinLogger, loop, duration: float, progress=None) -> None:
+def log_loop(log: TwinLogger, loop, duration: float, progress=None,
+             threaded: bool = True) -> None:
     """Run ``loop`` (a ClosedLoop) for ``duration`` s, logging every window (and, from the
-    start, the scenario's schedule)."""
+    start, the scenario's schedule).
+
+    ``threaded``: log in a worker thread while the loop computes the next window (the numba
+    kernels release the GIL, so on two cores logging mostly overlaps the computation; every
+    window's arrays are fresh, so nothing is copied). The queue is bounded: if logging is
+    slower than the loop, the loop waits.
+    """
     n, dt = loop.n, loop.params.numerics.dt
     names = monitor_names(loop.blocks)
     if loop.k == 0:
         log.log_scenario(loop.scenario)
-    for _ in range(int(round(duration / (n * dt)))):
-        k = loop.k
-        log_step(log, loop.step(), k, n, dt, names)
-        if progress:
-            progress(loop.t)
+    windows = int(round(duration / (n * dt)))
+    if not threaded:
+        for _ in range(windows):
+            k = loop.k
+            log_step(log, loop.step(), k, n, dt, names)
+            if progress:
+                progress(loop.t)
+        log.flush()
+        return
+    work = queue.Queue(maxsize=QUEUE_WINDOWS)
+    failed = []
+
+    def worker():
+        while True:
+            item = work.get()
+            if item is None:
+                return
+            if not failed:
+                try:
+                    log_step(log, item[1], item[0], n, dt, names)
+                except BaseException as e:  # noqa: BLE001 - re-raised in the caller
+                    failed.append(e)
+
+    thread = threading.Thread(target=worker, name="twin-logger", daemon=True)
+    thread.start()
+    try:
+        for _ in range(windows):
+            if failed:
+                break
+            k = loop.k
+            work.put((k, loop.step()))
+            if progress:
+                progress(loop.t)
+    finally:
+        work.put(None)
+        thread.join()
+    if failed:
+        raise failed[0]
     log.flush()
 
 
