@@ -34,6 +34,7 @@ import math
 
 from rcl_interfaces.msg import ParameterType
 from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
@@ -218,6 +219,7 @@ class FitNode(Node):
                 fh.write(json.dumps(update.to_dict(), default=float) + "\n")
         self.updates += 1
         if self.exit_after and self.updates >= self.exit_after:
+            self.pub.wait_for_all_acked(Duration(seconds=3.0))   # the last one reaches readers
             self.finished = True
 
     def publish(self, update) -> None:
