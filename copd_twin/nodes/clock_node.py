@@ -39,11 +39,9 @@ from rcl_interfaces.msg import ParameterType
 from rosgraph_msgs.msg import Clock
 
 from ..model.config import ConfigError, load_scenario
-from ..model.signals import LOOP
 from .common import (BLOCK_NAMES, CLOCK_TOPIC, COORDINATOR, QOS_CLOCK, QOS_LOOP,
-                     QOS_STATUS_READER, STATUS_TOPIC, TwinNode, block_classes,
-                     cdr_window_index, guarded, leads, message_class, run_node, time_msg,
-                     window_ns)
+                     QOS_STATUS_READER, STATUS_TOPIC, TwinNode, cdr_window_index, guarded,
+                     loop_topics, message_class, run_node, time_msg, window_ns)
 from .parameters import declare, declare_double, declare_string
 
 MODES = ("lockstep", "realtime")
@@ -85,16 +83,15 @@ class ClockNode(TwinNode):
             raise ConfigError(f"parameter participants: must include {', '.join(missing)}")
 
         self.clock_pub = self.data_publisher(Clock, CLOCK_TOPIC, QOS_CLOCK)
-        classes = block_classes()
-        for sig in LOOP:
-            offset = 1 if leads(classes[sig.producer]) else 0
-            self.create_subscription(message_class(sig.message), sig.topic,
-                                     functools.partial(self.on_window, sig.producer, offset),
+        for topic, name, producer, offset in loop_topics():
+            self.create_subscription(message_class(name), topic,
+                                     functools.partial(self.on_window, producer, offset),
                                      QOS_LOOP, raw=True)
         self.create_subscription(KeyValue, STATUS_TOPIC, self.on_participant, QOS_STATUS_READER)
         self.statuses = {}
         self.delivered = {b: 0 for b in BLOCK_NAMES}     # windows delivered, per block
         self.late = {b: set() for b in BLOCK_NAMES}      # windows found late, not yet here
+        self.late_count = Counter()                      # late windows, per block
         self.window_ns = None
         self.n_windows = None
         self.end_ns = None
@@ -120,7 +117,7 @@ class ClockNode(TwinNode):
     def diagnostic_values(self) -> dict:
         values = {"mode": self.mode, "sim_time": max(self.clock_ns, 0) * 1e-9,
                   "windows_done": min(self.delivered.values())}
-        values.update({f"late.{b}": self.counts[f"late.{b}"] for b in BLOCK_NAMES})
+        values.update({f"late.{b}": self.late_count[b] for b in BLOCK_NAMES})
         if self.t_start is not None and self.clock_ns > 0:
             elapsed = (self.t_end or self.wall_now()) - self.t_start
             values["x_real_time"] = round(self.clock_ns * 1e-9 / max(elapsed, 1e-9), 2)
@@ -214,7 +211,7 @@ class ClockNode(TwinNode):
             for b in BLOCK_NAMES:
                 if self.delivered[b] <= k:
                     self.late[b].add(k)
-                    self.counts[f"late.{b}"] += 1
+                    self.late_count[b] += 1
                     self.report("late", f"{b} window {k} not delivered by its deadline "
                                         f"t = {(k + 1) * self.window_ns * 1e-9:g} s")
             self.deadline_k += 1
@@ -243,7 +240,7 @@ class ClockNode(TwinNode):
         self.get_logger().info(
             f"{'done' if complete else 'INCOMPLETE'}: {sim:g} s sim in {wall:.2f} s wall "
             f"({sim / max(wall, 1e-9):.1f}x real time), late windows: "
-            f"{sum(self.counts[f'late.{b}'] for b in BLOCK_NAMES)}"
+            f"{sum(self.late_count.values())}"
             + self.window_timing())
         self.publish_diagnostics()
 

@@ -118,18 +118,21 @@ def leads(block_cls) -> bool:
     return hasattr(block_cls, "initial_output")
 
 
-def window_topics() -> list:
-    """(relative topic, message name, producer, index offset) of every windowed topic.
+def loop_topics() -> list:
+    """(relative topic, message name, producer, index offset) of the four loop signals.
 
     ``index offset`` maps a message's window index to the producer's window: the process's
     output of window k is the blood gases of window k + 1.
     """
     classes = block_classes()
-    out = [(s.topic, s.message, s.producer, 1 if leads(classes[s.producer]) else 0)
-           for s in LOOP]
-    out += [(monitor_topic(name), "SignalWindow", name, 0)
-            for name, cls in classes.items() if cls.monitors]
-    return out
+    return [(s.topic, s.message, s.producer, 1 if leads(classes[s.producer]) else 0)
+            for s in LOOP]
+
+
+def window_topics() -> list:
+    """As :func:`loop_topics`, for every windowed topic: loop signals and monitors."""
+    return loop_topics() + [(monitor_topic(name), "SignalWindow", name, 0)
+                            for name, cls in block_classes().items() if cls.monitors]
 
 
 # --- raw CDR access (the recorder and coordinator do not deserialize whole windows) ---------
