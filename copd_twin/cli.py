@@ -135,7 +135,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--curve", action="store_true", help="with --json: add the flow-volume curve")
     p.set_defaults(func=cmd_spirometry)
 
-    from .studies import add_study_parser
+    from .studies.cli import add_study_parser   # light: the study modules load on use
     add_study_parser(sub)
     try:
         from .launch import add_launch_parser
