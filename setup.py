@@ -6,7 +6,8 @@ from setuptools import find_packages, setup
 
 package_name = 'copd_twin'
 
-NODES = ['sensor', 'controller', 'actuator', 'process', 'clock', 'viz', 'recorder']
+NODES = ['sensor', 'controller', 'actuator', 'process', 'clock', 'viz', 'recorder', 'fit',
+         'observer', 'replay']
 
 
 def config_files():

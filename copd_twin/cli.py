@@ -135,14 +135,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--curve", action="store_true", help="with --json: add the flow-volume curve")
     p.set_defaults(func=cmd_spirometry)
 
-    from .studies.cli import add_study_parser   # light: the study modules load on use
-    add_study_parser(sub)
-    try:
-        from .launch import add_launch_parser
-    except ImportError:
-        pass
-    else:
-        add_launch_parser(sub)
+    # each registers its subcommand; the heavy modules load only when it runs
+    from .fit.cli import add_fit_parser
+    from .launch import add_launch_parser
+    from .streams.replay import add_replay_parser
+    from .studies.cli import add_study_parser
+    from .viz.cli import add_view_parser
+    for add in (add_study_parser, add_launch_parser, add_view_parser, add_replay_parser,
+                add_fit_parser):
+        add(sub)
     return parser
 
 
