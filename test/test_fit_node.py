@@ -2,8 +2,8 @@
 ``fit/estimates`` and parameter pushes out.
 
 A writable stand-in for the controller node takes ``heart_rate.H_c``; the real process block
-node (which declares every model parameter read-only today) refuses ``circulation.R_pa``, and
-the refusal is logged and published. Each ROS process is a subprocess of the venv's Python in
+node takes ``circulation.R_pa`` (a RUNTIME parameter, validated now, applied before its next
+window). Each ROS process is a subprocess of the venv's Python in
 the clean ``ros_env`` with a namespace of its own.
 """
 
@@ -165,10 +165,9 @@ def test_fit_node_estimates_publishes_and_pushes(procs, tmp_path):
     for name, true in (("circulation.R_pa", 0.30), ("heart_rate.H_c", 60.0)):
         e = last["estimates"][name]
         assert e["identifiable"] and abs(e["value"] - true) <= 0.05 * true, (name, e)
-    # the writable controller took H_c, the real process block refused R_pa (read-only)
+    # the stand-in controller took H_c, the real process block node took R_pa
     assert last["pushed"]["heart_rate.H_c"]["controller"] == "ok"
-    assert last["pushed"]["circulation.R_pa"]["process"].startswith("refused")
-    assert "read-only" in last["pushed"]["circulation.R_pa"]["process"]
+    assert last["pushed"]["circulation.R_pa"]["process"] == "ok"
     assert "circulation.R_pa" not in str(last["pushed"].get("heart_rate.H_c"))
     # published on fit/estimates, and the controller saw the new H_c
     procs.close()

@@ -1,7 +1,7 @@
 """Changing a running block's parameters between two windows (ROS-free).
 
-What a block node needs to take the ``fit`` node's parameter updates (the node side is
-:mod:`copd_twin.nodes.fit_node`; the block nodes today declare every ``group.field`` read-only):
+How a block node takes the ``fit`` node's parameter updates (the sender is
+:mod:`copd_twin.nodes.fit_node`, the receiver :class:`copd_twin.nodes.block_node.BlockNode`):
 
 1. declare the parameters of :data:`RUNTIME` (those it reads) *without* ``read_only``;
 2. in an ``add_on_set_parameters_callback``, validate with :func:`validate` (the config bounds,

@@ -27,7 +27,12 @@ import math
 import numpy as np
 
 from copd_twin_msgs.msg import SignalWindow
+from diagnostic_msgs.msg import DiagnosticStatus
+from rcl_interfaces.msg import SetParametersResult
 from rosgraph_msgs.msg import Clock
+
+from ..fit.retune import RUNTIME, retune, validate
+from ..model.config import ConfigError
 
 from .common import (CLOCK_TOPIC, QOS_CLOCK, QOS_LOOP, TwinNode, guarded, leads, message_class,
                      monitor_topic, run_node, time_msg, window_ns)
@@ -77,6 +82,8 @@ class BlockNode(TwinNode):
         self.clock_ns = -1               # latest /clock (leading block only)
         self.leading = leads(block_cls)
         self.n_windows = None            # known once the coordinator started the run
+        self.retune_pending = {}         # accepted runtime parameter changes, applied between windows
+        self.add_on_set_parameters_callback(self.on_set_parameters)
 
         b = self.block
         self.in_type = message_class(b.input_signal.message)
@@ -154,6 +161,29 @@ class BlockNode(TwinNode):
             u[name] = a
         return u
 
+    # --- runtime parameter updates (the fit node) -----------------------------------------
+    def on_set_parameters(self, parameters) -> SetParametersResult:
+        """Validate RUNTIME updates now; apply them before the next window, never mid-window."""
+        changes = {p.name: p.value for p in parameters if p.name in RUNTIME}
+        if not changes:
+            return SetParametersResult(successful=True)
+        try:
+            validate(self.block.params, {**self.retune_pending, **changes})
+        except (ConfigError, TypeError, ValueError) as e:
+            return SetParametersResult(successful=False, reason=str(e))
+        self.retune_pending.update({k: float(v) for k, v in changes.items()})
+        return SetParametersResult(successful=True)
+
+    def apply_retune(self) -> None:
+        old = self.block.params
+        self.block = retune(self.block, self.state_arrays, self.retune_pending)
+        self.params = self.block.params
+        text = ", ".join(f"{name} {getattr(getattr(old, g), f):g} -> {v:g}"
+                         for name, v in self.retune_pending.items()
+                         for g, f in [name.split(".", 1)])
+        self.retune_pending = {}
+        self.report("retuned", f"window {self.k}: {text}", level=DiagnosticStatus.OK)
+
     # --- advancing -----------------------------------------------------------------------
     def try_advance(self) -> None:
         """Advance window k if its input is here, the run started and (leading) the clock
@@ -166,6 +196,8 @@ class BlockNode(TwinNode):
         if self.leading and self.clock_ns < self.k * self.window_ns:
             return
         k, u, self.pending = self.k, self.pending, None
+        if self.retune_pending:
+            self.apply_retune()
         try:
             y, monitors = self.block.advance(k, self.state_arrays, u)
         except ValueError as e:

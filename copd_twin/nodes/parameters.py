@@ -7,7 +7,7 @@ Every block node declares
   ``preset`` (such a file can name its own base preset);
 - ``scenario_file`` (string): a scenario name of config/scenarios/ or a YAML path;
 - ``<group>.<field>`` for every field of the parameter groups the block reads, as a double (or
-  double array for tables), read-only, declared with the value of the chosen preset as default
+  double array for tables), read-only except the RUNTIME ones of copd_twin.fit.retune, declared with the value of the chosen preset as default
   so that ``ros2 param get`` shows what the node runs with.
 
 The node builds its ``Params`` from ``params_file`` or ``preset``, then applies every
@@ -34,6 +34,7 @@ from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValu
 from rclpy.parameter import Parameter
 
 from ..model.config import ConfigError, apply_overrides, load_params, load_scenario
+from ..fit.retune import RUNTIME
 from ..model.params import BOUNDS, GROUPS
 
 
@@ -57,7 +58,10 @@ def field_docs(group: str) -> dict:
 
 
 def _descriptor(name: str, ptype: int, description: str, bounds=None) -> ParameterDescriptor:
-    d = ParameterDescriptor(name=name, type=ptype, description=description, read_only=True)
+    # the parameters a fit may update in a running twin are writable (BlockNode applies them
+    # between windows); all others are fixed for the run
+    d = ParameterDescriptor(name=name, type=ptype, description=description,
+                            read_only=name not in RUNTIME)
     if bounds is not None:
         d.floating_point_range = [FloatingPointRange(from_value=float(bounds[0]),
                                                      to_value=float(bounds[1]), step=0.0)]
