@@ -102,6 +102,7 @@ class VizNode(TwinNode):
         self.wall_timer(flush, self.on_flush)
         self.wall_timer(0.05, self.check_drain)
         self.drain = None
+        self.cpu_start = None          # (process CPU s, windows logged) when the run started
         self.received = 0
         self.sim_time = 0.0
         self.publish_status()
@@ -162,6 +163,7 @@ class VizNode(TwinNode):
         self.log.flush()
 
     def on_start(self, info: dict) -> None:
+        self.cpu_start = (time.process_time(), self.log.windows)
         self.log.log_event(0.0, "twin", f"run started: {info.get('windows', '?')} windows, "
                                         f"{info.get('mode', '?')}")
 
@@ -190,10 +192,12 @@ class VizNode(TwinNode):
     def close(self) -> None:
         if self.log is not None:
             self.log.close()
-            cpu = time.process_time()
+            cpu0, w0 = self.cpu_start or (0.0, 0)
+            cpu, windows = time.process_time() - cpu0, self.log.windows - w0
             self.get_logger().info(
-                f"logged {self.log.windows} windows ({self.received} messages); process CPU "
-                f"{cpu:.2f} s = {1e3 * cpu / max(1, self.log.windows):.2f} ms per block window")
+                f"logged {self.log.windows} block windows ({self.received} messages); CPU "
+                f"during the run {cpu:.2f} s = {1e3 * cpu / max(1, windows):.2f} ms per block "
+                f"window (start-up {cpu0:.2f} s)")
             import rerun as rr
             rr.disconnect(recording=self.rec)
             self.log = None

@@ -23,7 +23,6 @@ Usage with the in-process loop::
 
 from __future__ import annotations
 
-import operator
 import queue
 import threading
 import time
@@ -47,7 +46,11 @@ QUEUE_WINDOWS = 32       # windows a threaded log_loop may run ahead of its logg
 NODES = ("process", "sensor", "controller", "actuator")
 NODE_POSITIONS = ((0.0, 0.0), (260.0, 0.0), (520.0, 0.0), (260.0, 160.0))
 # per-window summaries (graph labels, alerts, trends): {source: ((key, series, reducer), ...)}
-_MEAN, _MAX, _MIN = (operator.methodcaller(m) for m in ("mean", "max", "min"))
+def _MEAN(a):
+    return np.add.reduce(a) / a.size
+
+
+_MAX, _MIN = np.maximum.reduce, np.minimum.reduce
 SUMMARIES = {
     "process": (("SaO2", "SaO2", _MEAN), ("p_CO2_Sa", "p_CO2_Sa", _MEAN),
                 ("P_sys", "P_sa", _MAX), ("P_map", "P_sa", _MEAN), ("P_dia", "P_sa", _MIN)),
@@ -79,27 +82,39 @@ def _colors(e: Entity):
 
 
 class _SourceBuffer:
-    """Decimated windows of one source and tier waiting for the next flush.
+    """Decimated samples of one source and tier waiting for the next flush.
 
-    Each window is kept as one (n_names, m) block; at the flush the blocks are joined once and
-    split into the source's entities (one send_columns call each).
+    Samples are copied into a preallocated (n_rows, capacity) array (grown when needed), so a
+    window costs one copy and a flush sends row views of it: one send_columns call per entity.
     """
-    __slots__ = ("rows", "plan", "t", "x")
+    __slots__ = ("rows", "plan", "t", "x", "size")
 
     def __init__(self, plan):
         # rows of the window this tier keeps, and [(Entity, rows within those)]
-        self.rows = sorted({j for _e, rows in plan for j in rows})
-        at = {j: i for i, j in enumerate(self.rows)}
-        self.plan = [(e, [at[j] for j in rows]) for e, rows in plan]
-        if self.rows == list(range(len(self.rows))):
-            self.rows = slice(0, len(self.rows))
-        self.t, self.x = [], []
+        rows = sorted({j for _e, rows in plan for j in rows})
+        at = {j: i for i, j in enumerate(rows)}
+        self.plan = [(e, [at[j] for j in r]) for e, r in plan]
+        self.rows = slice(0, len(rows)) if rows == list(range(len(rows))) else rows
+        self.t = np.empty(0)
+        self.x = np.empty((len(rows), 0))
+        self.size = 0
+
+    def add(self, t: np.ndarray, data: np.ndarray, first: int, stride: int) -> None:
+        m = t.size
+        end = self.size + m
+        if end > self.t.size:                      # grow (x 2), keeping what is buffered
+            cap = max(2 * self.t.size, end, 256)
+            t_new, x_new = np.empty(cap), np.empty((self.x.shape[0], cap))
+            t_new[:self.size], x_new[:, :self.size] = self.t[:self.size], self.x[:, :self.size]
+            self.t, self.x = t_new, x_new
+        self.t[self.size:end] = t
+        self.x[:, self.size:end] = data[self.rows, first::stride]
+        self.size = end
 
     def take(self):
-        t = np.concatenate(self.t)
-        x = np.concatenate(self.x, axis=1) if len(self.x) > 1 else self.x[0]
-        self.t, self.x = [], []
-        return t, x
+        """(times, samples) buffered, as views (valid until the next add)."""
+        n, self.size = self.size, 0
+        return self.t[:n], self.x[:, :n]
 
 
 class TwinLogger:
@@ -215,9 +230,7 @@ class TwinLogger:
                 offsets = self._offsets.get(key)
                 if offsets is None:
                     offsets = self._offsets[key] = dt * np.arange(first, n, stride)
-                buf.t.append(t0 + offsets)
-                x = data[buf.rows, first::stride]      # fancy rows: a copy; a slice: a view
-                buf.x.append(x.copy() if x.base is not None else x)
+                buf.add(t0 + offsets, data, first, stride)
         self._derive(source, t0, dt, names, data, k0)
         self.windows += 1
         if self.clock() - self._last_flush >= self.flush_period:
@@ -425,7 +438,7 @@ class TwinLogger:
         """Send everything buffered (one send_columns call per entity)."""
         rec = self.rec
         for buf in self._buffers.values():
-            if not buf.t:
+            if not buf.size:
                 continue
             t, x = buf.take()
             index = [rr.TimeColumn(TIMELINE, duration=t)]
