@@ -21,6 +21,13 @@ def timed(fn) -> float:
     return time.perf_counter() - t
 
 
+def cpu_timed(fn) -> float:
+    """CPU seconds of this process: less sensitive than wall time to a loaded machine."""
+    t = time.process_time()
+    fn()
+    return time.process_time() - t
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--sim", type=float, default=1000.0, help="simulated seconds per run")
@@ -34,9 +41,14 @@ def main() -> None:
     ClosedLoop().run(5.0, record=False)                                  # compile / load cache
     loop = [timed(lambda: ClosedLoop().run(args.sim, record=False)) for _ in range(args.repeat)]
     rec = [timed(lambda: ClosedLoop().run(args.sim, record=True)) for _ in range(args.repeat)]
-    m_loop, m_rec = statistics.median(loop), statistics.median(rec)
+    cpu = [cpu_timed(lambda: ClosedLoop().run(args.sim, record=False))
+           for _ in range(args.repeat)]
+    m_loop, m_rec, m_cpu = statistics.median(loop), statistics.median(rec), statistics.median(cpu)
     print(f"composed loop, {args.sim:g} s simulated, median of {args.repeat}: "
           f"{m_loop:.3f} s wall = {args.sim / m_loop:.0f} x real time (target >= 500)")
+    print(f"  CPU time of the same run: {m_cpu:.3f} s = {args.sim / m_cpu:.0f} x real time "
+          f"(wall/CPU {m_loop / m_cpu:.2f}: above 1 means the machine was busy; load "
+          f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")
     print(f"  with full trace recording: {m_rec:.3f} s = {args.sim / m_rec:.0f} x real time "
           f"(ratio {m_rec / m_loop:.2f})")
     if args.reference > 0:
