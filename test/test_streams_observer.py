@@ -143,9 +143,9 @@ def test_stale_streams_after_the_recording_ends(replayed):
     stale = {a.name: a for a in alerts if a.name.startswith("stale_") and a.state == RAISED}
     assert set(stale) == {"stale_spo2", "stale_heart_rate", "stale_pulse_rate",
                           "stale_respiratory_rate"}
-    # stale 30 s after the last valid SpO2, at the next check (every second here)
+    # stale 30 s after the last valid SpO2 (stamped so, whenever the check runs)
     last = max(o.t for o in obs if o.signal == "spo2" and o.status == MEASURED)
-    assert stale["stale_spo2"].t == pytest.approx(math.floor(last + 30.0) + 1.0)
+    assert stale["stale_spo2"].t == pytest.approx(last + 30.0)
     assert all(not a.name.startswith("missing_") for a in alerts)
 
 
@@ -177,7 +177,7 @@ def test_predicted_alerts_and_missing_streams():
     assert ("twin_pulmonary_hypertension", RAISED) in names
     assert ("missing_spo2", RAISED) in names
     first_missing = next(a for a in alerts if a.name == "missing_spo2")
-    assert first_missing.t == pytest.approx(6.0)     # first tick after 5 s
+    assert first_missing.t == pytest.approx(6.0)     # the first tick (1 s) + 5 s
 
 
 def dict_rule(name, signal, limit, **kw):
@@ -190,17 +190,27 @@ def test_held_when_the_measurement_is_ahead_of_the_twin():
     loop = ClosedLoop()
     feed_window(observer, loop)                       # twin at [0, 1) s
     obs, _ = observer.on_reading(Reading(3.5, "pulse_oximetry", {"spo2": 96.0,
-                                                                 "pulse_rate": math.nan}))
-    (o,) = obs
+                                                                 "pulse_rate": math.nan}),
+                                 wall=100.0)
+    assert obs == [] and len(observer.pending) == 1         # waits for the twin ...
+    assert observer.flush(100.05) == []
+    (o,) = observer.flush(100.0 + observer.max_wait + 1e-6)   # ... at most max_wait
     assert o.status == HELD and o.t_pred == pytest.approx(0.999) and math.isfinite(o.predicted)
+    observer.on_reading(Reading(3.6, "pulse_oximetry", {"spo2": 95.0, "pulse_rate": math.nan}),
+                        wall=200.0)
+    for _ in range(3):                                      # the twin reaches 3.6 s
+        _, obs, _ = feed_window(observer, loop)
+    (o,) = [o for o in obs if o.status != PREDICTION]
+    assert o.status == MEASURED and o.t_pred == pytest.approx(3.6) and observer.pending == []
 
 
 def test_observer_never_raises_on_garbage_windows():
     observer = Observer()
     assert observer.on_window("process", 0.0, 1e-3, ["x"], np.zeros((1, 5))) == ([], [])
     assert observer.on_window("nonsense", 0.0, 1e-3, [], np.zeros(0)) == ([], [])
-    obs, alerts = observer.on_reading(Reading(1.0, "heart_rate", {"heart_rate": 70.0}))
-    assert obs[0].status == HELD and math.isnan(obs[0].predicted)    # no twin yet
+    observer.on_reading(Reading(1.0, "heart_rate", {"heart_rate": 70.0}), wall=0.0)
+    (o,) = observer.flush(1.0)
+    assert o.status == HELD and math.isnan(o.predicted)             # no twin at all
 
 
 def test_alert_hold_and_hysteresis():

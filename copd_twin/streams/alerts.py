@@ -108,6 +108,10 @@ def load_config(path: str | Path | None = None) -> dict:
     for key in ("p_pa_mean_window", "horizon", "diagnostics_period"):
         if key in observer and not _positive(observer[key]):
             raise ConfigError(f"{where}: observer.{key} must be a positive number")
+    wait = observer.get("max_wait", 0.0)
+    if isinstance(wait, bool) or not isinstance(wait, (int, float)) or not (
+            math.isfinite(wait) and wait >= 0):
+        raise ConfigError(f"{where}: observer.max_wait must be a number >= 0, got {wait!r}")
     return {"rules": rules, "streams": streams, "zero_means_missing": zm,
             "observer": observer, "drive": drive}
 
@@ -212,16 +216,18 @@ class AlertEngine:
             limit = float(self.stale_override.get(signal, stale_after(signal)))
             name = f"stale_{signal}"
             if math.isfinite(limit) and now - t_last > limit and name not in self.active:
-                out.append(self._set(name, signal, RAISED, self.stream_severity, now, math.nan,
-                                     limit, "s", f"{signal}: no valid sample for "
-                                     f"{now - t_last:.0f} s (limit {limit:g} s)"))
+                # stamped when it became stale (not when the check ran): reproducible
+                out.append(self._set(name, signal, RAISED, self.stream_severity, t_last + limit,
+                                     math.nan, limit, "s", f"{signal}: no valid sample for "
+                                     f"{limit:g} s (last at {t_last:.1f} s)"))
         for signal in self.expected:
             name = f"missing_{signal}"
             if signal not in last_valid and now - self.start >= self.missing_after \
                     and name not in self.active:
-                out.append(self._set(name, signal, RAISED, self.stream_severity, now, math.nan,
-                                     self.missing_after, "s", f"{signal}: no valid sample since "
-                                     f"the start ({now - self.start:.0f} s)"))
+                out.append(self._set(name, signal, RAISED, self.stream_severity,
+                                     self.start + self.missing_after, math.nan,
+                                     self.missing_after, "s", f"{signal}: no valid sample "
+                                     f"{self.missing_after:g} s after the start"))
         if self.active and now - self._last_resend >= self.resend_every:
             self._last_resend = now
             out += [dataclasses.replace(a, state=ACTIVE) for a in self.active.values()

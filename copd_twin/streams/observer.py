@@ -1,17 +1,25 @@
 """The twin beside the patient: validated measurements, the twin's predictions, residuals, alerts.
 
 :class:`Observer` is the whole logic of the observer node without ROS: feed it the twin's
-monitor windows (:meth:`on_window`), measurement readings (:meth:`on_reading`) and clock ticks
-(:meth:`on_tick`); each returns the :class:`Obs` (observations) and
-:class:`~copd_twin.streams.alerts.AlertEvent` to publish. Every value of a reading is validated
-first (:func:`~copd_twin.streams.readings.check_reading`); only accepted values are compared,
-alerted on and counted as fresh.
+monitor windows (:meth:`on_window`), measurement readings (:meth:`on_reading`), clock ticks
+(:meth:`on_tick`) and wall-clock flushes (:meth:`flush`); each returns the :class:`Obs`
+(observations) and :class:`~copd_twin.streams.alerts.AlertEvent` to publish. Every value of a
+reading is validated first (:func:`~copd_twin.streams.readings.check_reading`); only accepted
+values are compared, alerted on and counted as fresh.
+
+Matching: a measurement at time t is compared with the twin's sample at t. When the twin has
+not computed t yet (in realtime mode the process computes window k once the clock reaches t_k,
+so a measurement just after t_k can arrive first), the comparison waits for that window, at
+most ``observer.max_wait`` wall seconds; then it is made with the twin's latest sample and
+marked HELD. Alerts on the measured value never wait. With the twin keeping pace, every
+residual is exact and a recorded session replays to the same observations.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import time
 
 import numpy as np
 
@@ -47,18 +55,20 @@ class Observer:
                                        p_pa_mean_window=float(obs.get("p_pa_mean_window", 5.0)))
         self.alerts = AlertEngine(self.config.get("rules", []), self.config.get("streams"))
         self.publish_predictions = bool(obs.get("publish_predictions", True))
+        self.max_wait = float(obs.get("max_wait", 0.1))
         self.last_valid = {}          # signal -> time of its last valid sample
         self.observed = set()         # signals that had at least one reading
+        self.pending = []             # (signal, t, value, source, wall time of arrival)
 
     # --- inputs ---------------------------------------------------------------------------
     def on_window(self, block: str, t0: float, dt: float, names, data) -> tuple:
         """A monitor window of the twin; returns (observations, alerts) of its predictions."""
-        if not self.predictor.add_window(block, t0, dt, names, data) or block != "process":
+        if not self.predictor.add_window(block, t0, dt, names, data):
             return [], []
-        t = self.predictor.latest
-        obs, alerts = [], []
-        if not self.publish_predictions:
+        obs, alerts = self._resolve(), []
+        if block != "process" or not self.publish_predictions:
             return obs, alerts
+        t = self.predictor.latest
         for signal in PREDICTABLE:
             v, tp = self.predictor.predict(signal, t)
             if not math.isfinite(v):
@@ -68,12 +78,15 @@ class Observer:
             alerts += self.alerts.on_sample(signal, tp, float(v), source="predicted")
         return obs, alerts
 
-    def on_reading(self, reading: Reading, clock: float | None = None) -> tuple:
-        """A measurement reading; returns (observations, alerts).
+    def on_reading(self, reading: Reading, clock: float | None = None,
+                   wall: float | None = None) -> tuple:
+        """A measurement reading at wall time ``wall``; returns (observations, alerts).
 
         One observation per accepted scalar value, one per waveform field (its last accepted
-        sample) and one per derived signal (FEV1/FVC).
+        sample) and one per derived signal (FEV1/FVC) -- now, or once the twin reaches its time
+        (:meth:`on_window`, :meth:`flush`).
         """
+        wall = time.monotonic() if wall is None else wall
         checked = check_reading(self.validator, reading, clock)
         dev = DEVICES[reading.device]
         obs, alerts = [], []
@@ -94,14 +107,38 @@ class Observer:
             self.last_valid[signal] = max(t, self.last_valid.get(signal, -math.inf))
             alerts += self.alerts.on_valid(signal, t)
             alerts += self.alerts.on_sample(signal, t, v)
-            obs.append(self._observe(signal, t, v, reading.source))
-        return obs, alerts
+            if signal not in PREDICTABLE or self.predictor.reaches(signal, t):
+                obs.append(self._observe(signal, t, v, reading.source, MEASURED))
+            else:
+                self.pending.append((signal, t, v, reading.source, wall))
+        return obs + self.flush(wall), alerts
 
-    def _observe(self, signal: str, t: float, v: float, source: str) -> Obs:
+    def _observe(self, signal: str, t: float, v: float, source: str, status: int) -> Obs:
         pred, tp = self.predictor.predict(signal, t)
-        status = MEASURED if self.predictor.reaches(signal, t) else HELD
         return Obs(signal, SIGNALS[signal].unit, status, t, v, float(pred), v - float(pred),
                    float(tp), source)
+
+    def _resolve(self) -> list:
+        """Observations of the pending measurements the twin has now reached."""
+        if not self.pending:
+            return []
+        out, keep = [], []
+        for p in self.pending:
+            if self.predictor.reaches(p[0], p[1]):
+                out.append(self._observe(*p[:4], MEASURED))
+            else:
+                keep.append(p)
+        self.pending = keep
+        return out
+
+    def flush(self, wall: float | None = None) -> list:
+        """HELD observations of measurements that waited ``max_wait`` for the twin."""
+        if not self.pending:
+            return []
+        wall = time.monotonic() if wall is None else wall
+        out = [self._observe(*p[:4], HELD) for p in self.pending if wall - p[4] >= self.max_wait]
+        self.pending = [p for p in self.pending if wall - p[4] < self.max_wait]
+        return out
 
     def on_tick(self, now: float) -> list:
         """Stale / missing stream checks at clock time ``now``; returns alerts."""

@@ -48,8 +48,9 @@ SERIES = {
 }
 PREDICTABLE = ("spo2", "pulse_rate", "heart_rate", "etco2", "respiratory_rate", "co2", "flow",
                "volume", "pao2", "paco2", "hco3", "ph", "p_pa", "p_pa_mean", "fio2")
-# the block whose windows a prediction comes from (default: the process)
-SOURCE = {"pulse_rate": "actuator", "heart_rate": "actuator", "hco3": "blood_gases"}
+# the blocks whose windows a prediction comes from (default: the process)
+SOURCE = {"pulse_rate": ("actuator",), "heart_rate": ("actuator",), "hco3": ("blood_gases",),
+          "ph": ("blood_gases", "process")}
 RR_BREATHS = 4           # breath intervals averaged for the respiratory rate
 MAX_BREATHS = 64         # breath onsets remembered
 
@@ -79,6 +80,11 @@ class _Windows:
     @property
     def end(self) -> float:
         return self.t0[-1] + self.span(-1) if self.t0 else -math.inf
+
+    @property
+    def first_time(self) -> float:
+        """Start of the earliest window still known (at full rate or as a mean)."""
+        return self.old[0][0] if self.old else (self.t0[0] if self.t0 else math.inf)
 
     @property
     def last_time(self) -> float:
@@ -166,9 +172,9 @@ class TwinPredictor:
         return self.windows["process"].last_time
 
     def reaches(self, signal: str, t: float) -> bool:
-        """Whether the twin's series that ``signal`` is predicted from extend to time ``t``."""
-        w = self.windows[SOURCE.get(signal, "process")]
-        return bool(w.t0) and t <= w.last_time + w.dt[-1]
+        """Whether the twin's series that ``signal`` is predicted from cover time ``t``."""
+        return all(bool(w.t0) and w.first_time <= t < w.end      # the windows are [t_k, t_k+1)
+                   for w in (self.windows[b] for b in SOURCE.get(signal, ("process",))))
 
     def predict(self, signal: str, t: float) -> tuple:
         """(predicted value, time of the twin sample it is from); (NaN, NaN) if none."""
