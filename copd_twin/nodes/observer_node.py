@@ -10,23 +10,20 @@ is :class:`copd_twin.streams.observer.Observer`; this node only converts message
 Parameters: ``config`` (streams YAML, '' = config/streams.yaml), ``qos`` (reliable |
 best_effort, for the measurement subscriptions), ``preset`` (the model preset, for the
 saturation curve's parameters), ``tick_period`` (wall s between stale / missing checks),
-``exit_with_twin`` (stop when the twin's coordinator reports ``done``; default: run on).
+``exit_with_twin`` (stop when the twin's run ends; default: keep observing).
+
+Listed in the coordinator's ``participants`` (as a sink, like the recorder), the observer takes
+part in the start-up handshake, so its monitor subscriptions are matched before window 0 and no
+prediction is missing at the start; not listed, it observes whatever it receives.
 """
 
 from __future__ import annotations
 
-import json
-import traceback
-
 import numpy as np
-
 from rcl_interfaces.msg import ParameterType
-from rclpy.clock import Clock, ClockType
-from rclpy.node import Node
-from rclpy.parameter import Parameter
 
 from copd_twin_msgs.msg import Alert, BloodGases, Observation, SignalWindow
-from diagnostic_msgs.msg import DiagnosticArray, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 
 from ..model.config import ConfigError, load_params
 from ..streams import ros
@@ -36,18 +33,19 @@ from ..streams.spec import DEVICES
 from ..streams.topics import ALERTS_TOPIC, DIAGNOSTICS_TOPIC, observation_topic, \
     observed_signals
 from ..streams.validate import diagnostic_statuses
-from .common import CONTROL_TOPIC, COORDINATOR, QOS_STATUS_READER, run_node
+from .common import TwinNode, guarded, run_node
 from .parameters import declare, declare_double, declare_string
 
 MONITORED_BLOCKS = ("process", "actuator")
+FLUSH_PERIOD = 0.01        # s (wall) between checks of measurements waiting for the twin
 
 
-class ObserverNode(Node):
-    def __init__(self, name: str = "observer", namespace: str | None = None,
-                 config: dict | None = None, use_sim_time: bool = True):
-        kw = {"namespace": namespace} if namespace else {}
-        super().__init__(name, parameter_overrides=[
-            Parameter("use_sim_time", Parameter.Type.BOOL, use_sim_time)], **kw)
+class ObserverNode(TwinNode):
+    """The observer; a sink participant of the twin's handshake when the coordinator lists it
+    (then no monitor window is missed at the start), an independent bystander otherwise."""
+
+    def __init__(self):
+        super().__init__("observer")
         path = declare_string(self, "config", "", "streams YAML ('' = config/streams.yaml)")
         qos = declare_string(self, "qos", "reliable",
                              "measurement subscriptions: reliable | best_effort")
@@ -55,17 +53,13 @@ class ObserverNode(Node):
                                 "model preset or YAML (the saturation curve's parameters)")
         tick = declare_double(self, "tick_period", 0.2,
                               "wall s between stale / missing stream checks", (0.01, 10.0))
-        exit_with_twin = declare(self, "exit_with_twin", False,
-                                 "stop when the twin's coordinator reports done",
-                                 ParameterType.PARAMETER_BOOL)
+        self.exit_with_twin = declare(self, "exit_with_twin", False,
+                                      "stop when the twin's run ends (else keep observing)",
+                                      ParameterType.PARAMETER_BOOL)
         if qos not in ("reliable", "best_effort"):
             raise ConfigError(f"parameter qos: reliable or best_effort, got {qos!r}")
-        self.config = config if config is not None else load_config(path or None)
+        self.config = load_config(path or None)
         self.observer = Observer(self.config, load_params(preset or None).blood)
-        self.internal_errors = 0
-        self.finished = False          # run_node spins until this is True
-        self.exit_code = 0
-        self._wall = Clock(clock_type=ClockType.STEADY_TIME)
         self._prev_snapshot = None
         qos_in = ros.QOS_MEASURED if qos == "reliable" else ros.QOS_MEASURED_BEST_EFFORT
 
@@ -73,8 +67,8 @@ class ObserverNode(Node):
                                                   ros.QOS_OBSERVATION)
                          for s in observed_signals()}
         self.alert_pub = self.create_publisher(Alert, ALERTS_TOPIC, ros.QOS_ALERTS)
-        self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC,
-                                              ros.QOS_DIAGNOSTICS)
+        self.streams_diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC,
+                                                      ros.QOS_DIAGNOSTICS)
         for device in DEVICES:
             self.create_subscription(ros.device_class(device), DEVICES[device].topic,
                                      lambda msg, d=device: self.on_measurement(d, msg), qos_in)
@@ -84,53 +78,49 @@ class ObserverNode(Node):
         self.create_subscription(BloodGases, "blood_gases", self.on_blood_gases,
                                  ros.QOS_MONITOR)
         period = float(self.config["observer"].get("diagnostics_period", 1.0))
-        self.create_timer(period, self.publish_diagnostics, clock=self._wall)
-        self.create_timer(tick, self.on_tick, clock=self._wall)
-        if exit_with_twin:
-            self.create_subscription(KeyValue, CONTROL_TOPIC, self.on_twin_status,
-                                     QOS_STATUS_READER)
+        self.wall_timer(period, self.publish_stream_diagnostics)
+        self.wall_timer(tick, self.on_tick)
+        self.wall_timer(FLUSH_PERIOD, self.on_flush)
+        self.follow_coordinator()
+        self.publish_status()
         self.get_logger().info(f"observing {len(DEVICES)} measurement topics under "
                                f"'{self.get_namespace()}'")
-
-    # --- callbacks (never raise: a bug is counted and shown on diagnostics) -------------------
-    def _guard(self, fn, *args):
-        try:
-            fn(*args)
-        except Exception:  # noqa: BLE001
-            self.internal_errors += 1
-            if self.internal_errors <= 5:
-                self.get_logger().error(traceback.format_exc())
 
     def now(self) -> float | None:
         """The twin's clock [s], or None before the first /clock (no clock checks then)."""
         ns = self.get_clock().now().nanoseconds
         return ns * 1e-9 if ns > 0 else None
 
+    # --- callbacks (guarded: an exception is counted on diagnostics, the node runs on) --------
+    @guarded
     def on_measurement(self, device: str, msg) -> None:
-        self._guard(self._measurement, device, msg)
+        self._publish(*self.observer.on_reading(ros.msg_to_reading(device, msg), self.now()))
 
-    def _measurement(self, device: str, msg) -> None:
-        obs, alerts = self.observer.on_reading(ros.msg_to_reading(device, msg), self.now())
-        self._publish(obs, alerts)
-
+    @guarded
     def on_monitor(self, msg: SignalWindow) -> None:
-        self._guard(self._monitor, msg)
-
-    def _monitor(self, msg: SignalWindow) -> None:
         w = msg.window
-        obs, alerts = self.observer.on_window(msg.block, ros.from_time(w.stamp), w.sample_period,
-                                              list(msg.names), _array(msg.data))
-        self._publish(obs, alerts)
+        self._publish(*self.observer.on_window(msg.block, ros.from_time(w.stamp),
+                                               w.sample_period, list(msg.names),
+                                               _array(msg.data)))
 
+    @guarded
     def on_blood_gases(self, msg: BloodGases) -> None:
         w = msg.window
-        self._guard(self.observer.on_window, "blood_gases", ros.from_time(w.stamp),
-                    w.sample_period, ["hco3_sa"], _array(msg.hco3_sa)[None, :])
+        self._publish(*self.observer.on_window("blood_gases", ros.from_time(w.stamp),
+                                               w.sample_period, ["hco3_sa"],
+                                               _array(msg.hco3_sa)[None, :]))
 
+    @guarded
     def on_tick(self) -> None:
         now = self.now()
         if now is not None:
-            self._guard(lambda: self._publish([], self.observer.on_tick(now)))
+            self._publish([], self.observer.on_tick(now))
+
+    @guarded
+    def on_flush(self) -> None:
+        """Measurements that waited observer.max_wait for the twin: compared as HELD."""
+        if self.observer.pending:
+            self._publish(self.observer.flush(), [])
 
     def _publish(self, obs: list, alerts: list) -> None:
         for o in obs:
@@ -141,27 +131,32 @@ class ObserverNode(Node):
                 self.get_logger().info(f"alert {a.name} "
                                        f"{'raised' if a.state == RAISED else 'cleared'}: {a.text}")
 
-    def on_twin_status(self, msg: KeyValue) -> None:
-        """exit_with_twin: stop once the twin's coordinator reports the end of its run."""
-        if msg.key == COORDINATOR and json.loads(msg.value).get("state") == "done":
-            self.publish_diagnostics()
-            self.finished = True
+    # --- the twin's run -----------------------------------------------------------------------
+    def on_done(self, info: dict) -> None:
+        """The run ended: report done; stop only with exit_with_twin (else keep observing)."""
+        self.publish_stream_diagnostics()
+        if self.exit_with_twin:
+            self.finish()
+        elif self.state != "done":
+            self.state = "done"
+            self.publish_status(force=True)
 
     def close(self) -> None:
-        self.publish_diagnostics()
+        self.publish_stream_diagnostics()
 
-    def publish_diagnostics(self) -> None:
-        statuses = diagnostic_statuses(self.observer.counts, f"{self.get_name()}",
+    def diagnostic_values(self) -> dict:
+        c = self.observer.counts
+        return {"accepted": sum(c.accepted.values()), "rejected": c.total_rejected(),
+                "pending": len(self.observer.pending)}
+
+    def publish_stream_diagnostics(self) -> None:
+        """Counts per signal and reason (one status per signal), on diagnostics."""
+        statuses = diagnostic_statuses(self.observer.counts, self.get_name(),
                                        f"copd_twin{self.get_namespace().rstrip('/')}",
                                        self._prev_snapshot)
         self._prev_snapshot = self.observer.counts.snapshot()
-        if self.internal_errors:
-            statuses.append({"name": f"{self.get_name()}/internal", "level": 2,
-                             "message": f"{self.internal_errors} callback errors",
-                             "values": {"errors": str(self.internal_errors)}})
         if statuses:
-            now = self.now()
-            self.diag_pub.publish(ros.diagnostic_array(statuses, now or 0.0))
+            self.streams_diag_pub.publish(ros.diagnostic_array(statuses, self.now() or 0.0))
 
 
 def _array(data) -> np.ndarray:
