@@ -55,8 +55,15 @@ class ReplayNode(Node):
         if statuses:
             self.diag_pub.publish(ros.diagnostic_array(statuses, stamp))
 
-    def matched(self) -> bool:
-        return all(p.get_subscription_count() > 0 for p in self.pubs.values())
+    def matched(self, reader: str = "") -> bool:
+        """Every discovered reader of every topic is matched, and a node called ``reader``
+        (e.g. the observer; '' = any) is among them."""
+        for p in self.pubs.values():
+            names = {i.node_name for i in self.get_subscriptions_info_by_topic(p.topic_name)}
+            if not names or (reader and reader not in names) or \
+                    p.get_subscription_count() < len(names):
+                return False
+        return True
 
 
 def run_replay(rec, args) -> int:
@@ -88,6 +95,9 @@ def _spin_until(ex, node, cond, timeout: float, stop) -> bool:
 
 def _pace(node: ReplayNode, ex, args, stop) -> int:
     log = node.get_logger()
+    if not _spin_until(ex, node, lambda: node.matched(args.reader), args.wait, stop):
+        log.warning(f"no matched '{args.reader or 'subscriber'}' on every measurement topic "
+                    f"after {args.wait:g} s: publishing anyway")
     use_sim = args.clock != "wall"
     if use_sim:
         seen = _spin_until(ex, node, lambda: node.sim_now is not None, args.wait, stop)
@@ -96,12 +106,12 @@ def _pace(node: ReplayNode, ex, args, stop) -> int:
                   f"(is the twin running in namespace '{args.namespace}'?)", file=sys.stderr)
             return 3
         use_sim = seen
-    if not _spin_until(ex, node, node.matched, args.wait, stop):
-        log.warning("not every measurement topic has a subscriber yet: publishing anyway")
     wall0 = time.monotonic()
+    # the wall clock starts at --start, or at the file's own start when its times are kept
+    wall_start = node.rec.start if args.align == "keep" else (args.start or 0.0)
 
     def now() -> float:
-        return node.sim_now if use_sim else (time.monotonic() - wall0) + (args.start or 0.0)
+        return node.sim_now if use_sim else (time.monotonic() - wall0) + wall_start
 
     if args.align == "keep":
         t0 = node.rec.start

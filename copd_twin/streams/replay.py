@@ -41,7 +41,10 @@ def add_replay_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--clock", choices=("auto", "sim", "wall"), default="auto",
                    help="follow the twin's /clock (sim), the wall clock, or auto (default)")
     p.add_argument("--wait", type=float, default=5.0, metavar="S",
-                   help="wall s to wait for /clock (auto, sim) and for subscribers (5)")
+                   help="wall s to wait for /clock (auto, sim) and for the reader (5)")
+    p.add_argument("--reader", default="observer", metavar="NODE",
+                   help="wait (up to --wait) until this node reads every topic before "
+                        "publishing ('' = any subscriber; default observer)")
     p.add_argument("--start", type=float, default=None, metavar="T",
                    help="clock time [s] of the recording's start (default: now)")
     p.add_argument("--align", choices=("now", "keep"), default="now",
