@@ -1,11 +1,12 @@
 """Test helper run as a subprocess: records the observer's outputs of one namespace as JSON.
 
-    python streams_listener.py NS OUT.json MAX_WALL_S [--until-done]
+    python streams_listener.py NS OUT.json MAX_WALL_S [--until-done] [--record BAG]
 
 Subscribes to ``NS/observer/<signal>``, ``NS/alerts`` and ``NS/diagnostics``; writes
 ``{"observations": [...], "alerts": [...], "diagnostics": {name: {key: value}}}`` when the
 twin's coordinator reports done (``--until-done``, plus 2 s), on SIGINT/SIGTERM or after
-MAX_WALL_S. Prints ``ready`` once its subscriptions exist.
+MAX_WALL_S. With ``--record BAG`` it also records the measurement topics ``NS/measured/*``
+into a rosbag2 MCAP folder (rosbags). Prints ``ready`` once its subscriptions exist.
 """
 import json
 import signal
@@ -51,6 +52,9 @@ def main():
         if m.key == "clock" and json.loads(m.value).get("state") == "done" and not done:
             done.append(time.monotonic())
 
+    writer = None
+    if "--record" in sys.argv:
+        writer = record_measurements(node, sys.argv[sys.argv.index("--record") + 1])
     for s in observed_signals():
         node.create_subscription(Observation, observation_topic(s), on_obs, ros.QOS_OBSERVATION)
     node.create_subscription(Alert, "alerts", on_alert, ros.QOS_ALERTS)
@@ -64,8 +68,33 @@ def main():
             break
     with open(out, "w") as f:
         json.dump(data, f)
+    if writer is not None:
+        writer.close()
     node.destroy_node()
     rclpy.try_shutdown()
+
+
+def record_measurements(node, path):
+    """Raw subscriptions to every measurement topic, written as received (rosbags MCAP)."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from copd_twin.streams.sources import typestore
+    from copd_twin.streams.spec import DEVICES
+    store = typestore()
+    writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
+    writer.open()
+    conns = {}
+
+    def write(device, raw):
+        writer.write(conns[device], time.time_ns(), raw)
+
+    for dev in DEVICES.values():
+        sub = node.create_subscription(ros.device_class(dev.name), dev.topic,
+                                       lambda raw, d=dev.name: write(d, raw), ros.QOS_MEASURED,
+                                       raw=True)
+        conns[dev.name] = writer.add_connection(sub.topic_name,
+                                                f"copd_twin_msgs/msg/{dev.message}",
+                                                typestore=store)
+    return writer
 
 
 if __name__ == "__main__":

@@ -83,6 +83,20 @@ def ns_args(ns):
     return ["--ros-args", "-r", f"__ns:=/{ns}", "-r", f"/clock:=/{ns}/clock"]
 
 
+def start_twin(procs, ns, duration, extra=(), mode="lockstep", rate=1.0, sensor_args=()):
+    """The distributed twin's nodes by hand (what copd-twin launch starts), with ``extra``
+    participants in the coordinator's handshake and extra arguments for the sensor."""
+    nodes = [procs.start("-m", f"copd_twin.nodes.{b}_node", *ns_args(ns),
+                         *(sensor_args if b == "sensor" else ()), name=f"{ns} {b}")
+             for b in ("sensor", "controller", "actuator", "process")]
+    participants = ",".join(["sensor", "controller", "actuator", "process", *extra])
+    clock = procs.start("-m", "copd_twin.nodes.clock_node", *ns_args(ns), "-p",
+                        f"duration:={float(duration)}", "-p", f"mode:={mode}", "-p",
+                        f"rate:={float(rate)}", "-p", f"participants:=[{participants}]",
+                        name=f"{ns} clock")
+    return clock, nodes
+
+
 def test_replay_wfdb_into_running_twin(procs, tmp_path):
     """The MIMIC-II record at 60x into a realtime twin: predictions, residuals, SpO2 alerts,
     every value the replay accepted delivered, counts on diagnostics."""
@@ -116,10 +130,14 @@ def test_replay_wfdb_into_running_twin(procs, tmp_path):
     for o in measured:
         if o["signal"] in ("spo2", "heart_rate", "pulse_rate"):
             assert o["residual"] == pytest.approx(o["measured"] - o["predicted"])
-            # the twin's sample at the measurement's time, or (HELD) its latest, at most one
-            # window behind: the process computes window k once the clock reaches t_k
+            # the twin's sample at the measurement's time, or (HELD: the window did not come
+            # within max_wait) its latest, at most one window behind: the process computes
+            # window k once the clock reaches t_k
             assert o["t"] - 1.0 - 2e-3 < o["t_pred"] <= o["t"] + 1e-3
-            assert (o["status"] == 1) == (o["t_pred"] < o["t"] - 1.5e-3)
+            if o["status"] == 0:
+                assert abs(o["t_pred"] - o["t"]) < 1.5e-3
+            else:
+                assert o["t_pred"] < o["t"]
     spo2 = [o for o in measured if o["signal"] == "spo2"]
     assert all(94.0 < o["predicted"] < 98.0 for o in spo2 if o["t"] > 5)
     hr = [o["predicted"] for o in measured if o["signal"] == "heart_rate"]
@@ -235,16 +253,10 @@ def test_measured_blood_gas_drives_the_sensor(procs, tmp_path):
                         "-p", f"config:={cfg}", name="drive")
     gas = procs.start("-c", GAS_PUBLISHER, ns, name="analyser")
     assert procs.wait(gas, 60) == 0, gas.output[-2000:]
-    nodes = [procs.start("-m", f"copd_twin.nodes.{b}_node", *ns_args(ns),
-                         *(["-r", "blood_gases:=blood_gases_driven"] if b == "sensor" else []),
-                         name=b)
-             for b in ("sensor", "controller", "actuator", "process")]
     rec = procs.start("-m", "copd_twin.nodes.recorder_node", *ns_args(ns), "-p",
                       f"path:={bag}", name="recorder")
-    clock = procs.start("-m", "copd_twin.nodes.clock_node", *ns_args(ns), "-p",
-                        "duration:=30.0", "-p",
-                        "participants:=[sensor,controller,actuator,process,drive,recorder]",
-                        name="clock")
+    clock, nodes = start_twin(procs, ns, 30, extra=("drive", "recorder"),
+                              sensor_args=("-r", "blood_gases:=blood_gases_driven"))
     assert procs.wait(clock, 120) == 0, clock.output[-3000:]
     for p in nodes + [rec, drive]:
         assert procs.wait(p, 30) == 0, p.output[-3000:]
@@ -266,3 +278,55 @@ def test_measured_blood_gas_drives_the_sensor(procs, tmp_path):
     assert sensed[29] == pytest.approx(k * 50.0)
     assert np.all(np.abs(sensed[3] - k * 50.0) > 10)          # before: the process's
     assert hr[29] > hr[4] + 5.0                               # hypoxaemia raises the HR
+
+
+def run_session(procs, tmp_path, name, source, replay_args, record=None):
+    """One monitoring session: realtime twin (x8), observer, listener, a replay of ``source``.
+
+    The observer is a participant of the twin's handshake (no monitor window missed) and may
+    wait up to 2 s (wall) for the twin to reach a measurement's time, so that every residual is
+    against the twin's sample at that time (none HELD), also on a loaded machine.
+    """
+    ns = f"{name}{os.getpid()}"
+    out = tmp_path / f"{name}.json"
+    cfg = tmp_path / f"{name}.yaml"
+    cfg.write_text("observer: {max_wait: 2.0}\n")
+    rec = ["--record", str(record)] if record else []
+    listener = procs.start(LISTENER, ns, str(out), "170", "--until-done", *rec,
+                           name=f"{name} listener")
+    wait_ready(listener)
+    observer = procs.start("-m", "copd_twin.nodes.observer_node", *ns_args(ns), "-p",
+                           "exit_with_twin:=true", "-p", f"config:={cfg}",
+                           name=f"{name} observer")
+    replay = procs.start("-m", "copd_twin.nodes.replay_node", str(source), "--namespace", ns,
+                         "--clock", "sim", "--wait", "90", *replay_args, name=f"{name} replay")
+    clock, nodes = start_twin(procs, ns, 90, extra=("observer",), mode="realtime", rate=8.0)
+    for p, timeout in ((replay, 150), (clock, 120), *((n, 30) for n in nodes),
+                       (observer, 30), (listener, 30)):
+        assert procs.wait(p, timeout) == 0, p.output[-3000:]
+    return json.loads(out.read_text())
+
+
+def test_a_recorded_session_replays_exactly(procs, tmp_path):
+    """Session 1: the WFDB record into a lockstep twin, its measurement topics recorded (MCAP).
+    Session 2: a fresh twin, the MCAP replayed with the original stamps (--align keep): the
+    same observations (values, predictions, residuals) and the same alerts."""
+    bag = tmp_path / "session1"
+    first = run_session(procs, tmp_path, "s1", SHORT, ["--rate", "60"], record=bag)
+    second = run_session(procs, tmp_path, "s2", bag, ["--align", "keep"])
+
+    def measured(got):
+        return sorted((o["signal"], round(o["t"], 9), o["measured"], o["predicted"])
+                      for o in got["observations"] if o["status"] in (0, 1))
+
+    def alerts(got):
+        return sorted((a["name"], a["state"], round(a["t"], 9), a["value"])
+                      for a in got["alerts"] if a["state"] != 2)
+
+    m1, m2 = measured(first), measured(second)
+    assert len(m1) == 57 + 44 + 62 + 65
+    assert all(o["status"] == 0 for o in first["observations"] + second["observations"]
+               if o["status"] != 2)                       # no HELD: exact residuals
+    assert m1 == m2
+    assert alerts(first) == alerts(second)
+    assert [a for a in alerts(first) if a[0] == "spo2_low" and a[1] == 1]
