@@ -107,15 +107,17 @@ def measure(seconds: float, hz: float, ns: str) -> dict:
     n = int(seconds * hz)
     period = 1.0 / hz
     next_t = time.perf_counter()
+    last_key = None
     for i in range(n):
         while time.perf_counter() < next_t:
             ex.spin_once(timeout_sec=max(0.0, min(0.002, next_t - time.perf_counter())))
         msg = PulseOximetry(spo2=96.0 - (i % 5) * 0.1, pulse_rate=math.nan)
         msg.header.stamp = ros.to_time(sim[0])
         key = (msg.header.stamp.sec, msg.header.stamp.nanosec)
-        if key in sent:                       # the clock did not move: one per stamp
+        if key == last_key:       # the clock did not move: the observer would see a duplicate
             next_t += period
             continue
+        last_key = key
         sent[key] = time.perf_counter()
         pub.publish(msg)
         next_t += period
