@@ -44,8 +44,10 @@ observer:
   publish_predictions: true   # one PREDICTION Observation per signal and twin window
   p_pa_mean_window: 5.0       # s averaged for the predicted mean P_pa
   horizon: 60.0               # s of twin monitor samples kept at full rate (older: window means)
-  max_wait: 0.1               # wall s a measurement waits for the twin to reach its time;
-                              # then it is compared with the twin's latest sample (HELD)
+  max_wait: 0.02              # wall s a measurement waits for the twin to reach its time,
+                              # then it is compared with the twin's latest sample (HELD):
+                              # bounds the residual's latency; a larger value makes every
+                              # residual exact (e.g. 2.0 to replay a session reproducibly)
   diagnostics_period: 1.0     # s (wall clock) between /diagnostics publications
 
 drive:

@@ -193,7 +193,7 @@ def test_held_when_the_measurement_is_ahead_of_the_twin():
                                                                  "pulse_rate": math.nan}),
                                  wall=100.0)
     assert obs == [] and len(observer.pending) == 1         # waits for the twin ...
-    assert observer.flush(100.05) == []
+    assert observer.flush(100.0 + observer.max_wait / 2) == []
     (o,) = observer.flush(100.0 + observer.max_wait + 1e-6)   # ... at most max_wait
     assert o.status == HELD and o.t_pred == pytest.approx(0.999) and math.isfinite(o.predicted)
     observer.on_reading(Reading(3.6, "pulse_oximetry", {"spo2": 95.0, "pulse_rate": math.nan}),

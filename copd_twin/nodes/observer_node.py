@@ -37,7 +37,7 @@ from .common import TwinNode, guarded, run_node
 from .parameters import declare, declare_double, declare_string
 
 MONITORED_BLOCKS = ("process", "actuator")
-FLUSH_PERIOD = 0.01        # s (wall) between checks of measurements waiting for the twin
+FLUSH_PERIOD = 0.005       # s (wall) between checks of measurements waiting for the twin
 
 
 class ObserverNode(TwinNode):
@@ -80,7 +80,8 @@ class ObserverNode(TwinNode):
         period = float(self.config["observer"].get("diagnostics_period", 1.0))
         self.wall_timer(period, self.publish_stream_diagnostics)
         self.wall_timer(tick, self.on_tick)
-        self.wall_timer(FLUSH_PERIOD, self.on_flush)
+        self.flush_timer = self.wall_timer(FLUSH_PERIOD, self.on_flush)
+        self.flush_timer.cancel()         # runs only while measurements wait for the twin
         self.follow_coordinator()
         self.publish_status()
         self.get_logger().info(f"observing {len(DEVICES)} measurement topics under "
@@ -95,6 +96,8 @@ class ObserverNode(TwinNode):
     @guarded
     def on_measurement(self, device: str, msg) -> None:
         self._publish(*self.observer.on_reading(ros.msg_to_reading(device, msg), self.now()))
+        if self.observer.pending and self.flush_timer.is_canceled():
+            self.flush_timer.reset()
 
     @guarded
     def on_monitor(self, msg: SignalWindow) -> None:
@@ -121,6 +124,8 @@ class ObserverNode(TwinNode):
         """Measurements that waited observer.max_wait for the twin: compared as HELD."""
         if self.observer.pending:
             self._publish(self.observer.flush(), [])
+        if not self.observer.pending:
+            self.flush_timer.cancel()
 
     def _publish(self, obs: list, alerts: list) -> None:
         for o in obs:

@@ -55,7 +55,7 @@ class Observer:
                                        p_pa_mean_window=float(obs.get("p_pa_mean_window", 5.0)))
         self.alerts = AlertEngine(self.config.get("rules", []), self.config.get("streams"))
         self.publish_predictions = bool(obs.get("publish_predictions", True))
-        self.max_wait = float(obs.get("max_wait", 0.1))
+        self.max_wait = float(obs.get("max_wait", 0.02))
         self.last_valid = {}          # signal -> time of its last valid sample
         self.observed = set()         # signals that had at least one reading
         self.pending = []             # (signal, t, value, source, wall time of arrival)
