@@ -9,8 +9,13 @@ There is no ros2 launch with the PyPI wheels, so this is a small launcher of its
 - ``--namespace NS`` puts the whole twin, its ``/clock`` included, under ``/NS``
   (``-r __ns:=/NS -r /clock:=/NS/clock``): twins side by side do not hear each other;
 - prefixes every line a node prints with ``[node]``;
+- supervises the nodes: a block that dies (any exit but 0 and 2, e.g. kill -9) is started
+  again after a back-off of 0.5, 1, 2, ... s, at most ``--max-restarts`` times per node (then
+  the launcher gives up); the restarted block continues from its checkpoint in the run
+  directory (``<run dir>/checkpoints``, see :mod:`copd_twin.nodes.checkpoint`) while the
+  coordinator holds the clock (lockstep) and the twin re-sends what it needs;
 - stops all nodes (SIGINT, then SIGTERM, then SIGKILL) on Ctrl-C / SIGTERM, when the run ends
-  or when a node dies, and returns non-zero when a node failed.
+  or when a node dies for good, and returns non-zero when a node failed.
 
 Exit status: 0 = complete run; 1 = a node failed (its exit status is printed); 2 = invalid
 options; 130 / 143 = stopped by SIGINT / SIGTERM.
@@ -38,6 +43,9 @@ STOP_GRACE = 10.0          # s to wait after SIGINT before SIGTERM
 KILL_GRACE = 3.0           # s to wait after SIGTERM before SIGKILL
 END_GRACE = 15.0           # s the other nodes may take to exit once the coordinator finished
 START_TIMEOUT = 120.0      # s (wall) the coordinator waits for the participants
+MAX_RESTARTS = 3           # restarts per node by default
+BACKOFF = 0.5              # s before the first restart, doubled for each further one
+RESTARTABLE = BLOCKS       # nodes whose state lives in a checkpoint
 _NAMESPACE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*(/[A-Za-z][A-Za-z0-9_]*)*$")
 
 
@@ -65,6 +73,9 @@ def add_launch_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--record", default=None, metavar="FILE.mcap",
                    help="record every twin topic into this rosbag2 MCAP file")
     p.add_argument("--no-viz", action="store_true", help="do not start the viz node")
+    p.add_argument("--max-restarts", type=int, default=MAX_RESTARTS, metavar="N",
+                   help="restart a block that dies at most N times, after 0.5, 1, 2 ... s "
+                        f"(0 = never; default: {MAX_RESTARTS})")
     from .viz.cli import add_viz_arguments      # --rerun-save, --rerun-connect, ... (viz)
     add_viz_arguments(p)
     p.set_defaults(func=run_launch)
@@ -95,6 +106,8 @@ def check_options(args) -> dict:
     duration = scenario.duration if args.duration is None else args.duration
     if not (duration > 0 and duration < float("inf")):
         raise LaunchError(f"--duration must be positive, got {duration:g}")
+    if args.max_restarts < 0:
+        raise LaunchError(f"--max-restarts must be >= 0, got {args.max_restarts}")
     if not args.rate > 0:
         raise LaunchError(f"--rate must be positive, got {args.rate:g}")
     namespace = args.namespace.strip("/")
@@ -105,12 +118,15 @@ def check_options(args) -> dict:
     return {"duration": duration, "namespace": namespace, "window": params.numerics.window}
 
 
-def node_parameters(args, settings: dict, participants: list) -> dict:
+def node_parameters(args, settings: dict, participants: list, checkpoint_dir=None) -> dict:
     """ROS parameters of each node, from the command line options."""
     block = {"preset": args.preset, "scenario_file": args.scenario}
     if args.window is not None:
         block["numerics"] = {"window": float(args.window)}
     out = {name: dict(block) for name in BLOCKS}
+    if checkpoint_dir:
+        for name in BLOCKS:
+            out[name]["checkpoint_dir"] = str(checkpoint_dir)
     out["clock"] = {"mode": args.mode, "rate": float(args.rate),
                     "duration": float(settings["duration"]), "scenario_file": args.scenario,
                     "participants": participants, "start_timeout": START_TIMEOUT}
@@ -146,12 +162,13 @@ def _die_with_parent():
 
 
 class Child:
-    def __init__(self, name: str, label: str, cmd: list, out_lock: threading.Lock):
-        self.name, self.label = name, label
+    def __init__(self, name: str, label: str, cmd: list, out_lock: threading.Lock,
+                 restarts: int = 0):
+        self.name, self.label, self.cmd, self.restarts = name, label, cmd, restarts
         self.proc = subprocess.Popen(
             cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-            env={**os.environ, "PYTHONUNBUFFERED": "1"}, start_new_session=True,
-            preexec_fn=_die_with_parent)
+            env={**os.environ, "PYTHONUNBUFFERED": "1", "COPD_TWIN_RESTARTS": str(restarts)},
+            start_new_session=True, preexec_fn=_die_with_parent)
         self.reader = threading.Thread(target=self._pump, args=(out_lock,), daemon=True)
         self.reader.start()
 
@@ -203,8 +220,9 @@ def run_launch(args) -> int:
     if viewer.enabled and viz_available():
         names.append("viz")
     participants = [n for n in names if n != "clock"]
-    params = node_parameters(args, settings, participants)
     run_dir = Path(tempfile.mkdtemp(prefix="copd-twin-launch-"))
+    params = node_parameters(args, settings, participants,
+                             run_dir / "checkpoints" if args.max_restarts else None)
     remap = ["-r", f"__ns:=/{ns}", "-r", f"/clock:=/{ns}/clock"] if ns else []
     lock = threading.Lock()
     children = []
@@ -225,14 +243,35 @@ def run_launch(args) -> int:
             cmd = [sys.executable, "-m", f"copd_twin.nodes.{name}_node", "--ros-args",
                    *remap, *[a for f in files for a in ("--params-file", str(f))]]
             children.append(Child(name, f"{ns}/{name}" if ns else name, cmd, lock))
-        coordinator = children[0]
         t_end = None
+        restart_at = {}                # index in children -> monotonic time of the restart
         while not stop_signal:
-            failed = [c for c in children if c.poll() not in (None, 0)]
-            if failed:
-                for c in failed:
-                    print(f"copd-twin launch: {c.label} died (exit status "
-                          f"{_describe(c.poll())})", file=sys.stderr, flush=True)
+            coordinator = children[0]
+            now = time.monotonic()
+            for i, t in list(restart_at.items()):
+                if now >= t:
+                    del restart_at[i]
+                    old = children[i]
+                    children[i] = Child(old.name, old.label, old.cmd, lock, old.restarts + 1)
+                    print(f"copd-twin launch: restarted {old.label} (restart "
+                          f"{old.restarts + 1} of {args.max_restarts})", flush=True)
+            failed = [(i, c) for i, c in enumerate(children)
+                      if i not in restart_at and c.poll() not in (None, 0)]
+            fatal = []
+            for i, c in failed:
+                code = c.poll()
+                restart = (c.name in RESTARTABLE and code != 2 and t_end is None
+                           and c.restarts < args.max_restarts)
+                print(f"copd-twin launch: {c.label} died (exit status {_describe(code)})" +
+                      (f"; restarting in {BACKOFF * 2 ** c.restarts:g} s" if restart else
+                       "; giving up" if c.name in RESTARTABLE and code != 2 else ""),
+                      file=sys.stderr, flush=True)
+                if restart:
+                    c.reader.join(timeout=2.0)
+                    restart_at[i] = now + BACKOFF * 2 ** c.restarts
+                else:
+                    fatal.append(c)
+            if fatal:
                 status = 1
                 break
             if coordinator.poll() == 0:

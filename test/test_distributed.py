@@ -279,7 +279,7 @@ def test_two_namespaced_twins_run_side_by_side_without_crosstalk(ros_env, tmp_pa
 # --- (d) a dead node fails the launch ------------------------------------------------------
 def test_launcher_fails_when_a_node_is_killed(ros_env):
     proc = subprocess.Popen([COPD_TWIN, 'launch', '--duration', '600', '--mode', 'realtime',
-                             '--no-viz'], env=ros_env, cwd=REPO_ROOT, stdout=subprocess.PIPE,
+                             '--no-viz', '--max-restarts', '0'], env=ros_env, cwd=REPO_ROOT, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True, stdin=subprocess.DEVNULL)
     try:
         wait_for_line(proc, r'running \d+ windows', 60)

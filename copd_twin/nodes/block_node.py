@@ -14,6 +14,17 @@ skips ahead (``out_of_order``) or is unusable (``wrong_n_samples``, ``wrong_leng
 the end of the run (the process's output of the last window, blood gases of window
 ``windows``) is not advanced.
 
+Restarts (see :mod:`copd_twin.nodes.checkpoint`): with a ``checkpoint_dir`` the node saves its
+state after every window, before publishing the window's output, and a node started again
+(by the launcher's supervision) continues from that checkpoint. Nothing is lost or duplicated:
+
+- the restarted node re-publishes its last output (readers drop a window index they have);
+- a node that waits for a window keeps asking for it in its status (``requests`` counter and
+  ``need`` = {input topic: window index}): at once and every ``RESEND_PERIOD`` after a
+  restart, after ``RESEND_AFTER`` otherwise; the producer of that topic re-publishes the
+  message if it has it (it keeps its last ``CACHE`` outputs), the coordinator re-publishes
+  ``/clock``. The coordinator asks the same way for the windows it lacks.
+
 A leading block (one with ``initial_output``: the process, whose output of window k is the
 blood gases of window k + 1) publishes the initial output when the coordinator starts the run,
 and advances window k only once ``/clock`` has reached t_k = k W.
@@ -22,7 +33,9 @@ and advances window k only once ``/clock`` has reached t_k = k W.
 from __future__ import annotations
 
 import array
+import json
 import math
+import os
 
 import numpy as np
 
@@ -34,9 +47,17 @@ from rosgraph_msgs.msg import Clock
 from ..fit.retune import RUNTIME, retune, validate
 from ..model.config import ConfigError
 
-from .common import (CLOCK_TOPIC, QOS_CLOCK, QOS_LOOP, TwinNode, guarded, leads, message_class,
-                     monitor_topic, run_node, time_msg, window_ns)
-from .parameters import declare_model_parameters, param_groups
+from diagnostic_msgs.msg import KeyValue
+
+from . import checkpoint
+from .common import (CLOCK_TOPIC, QOS_CLOCK, QOS_LOOP, QOS_STATUS_READER, STATUS_TOPIC, TwinNode,
+                     guarded, leads, message_class, monitor_topic, run_node, time_msg, window_ns)
+from .parameters import declare_model_parameters, declare_string, param_groups
+
+CACHE = 8                 # output messages kept for re-sending
+RESEND_AFTER = 2.0        # s (wall) waiting for an input before asking for it again
+RESEND_PERIOD = 0.5       # s (wall) between requests after a restart
+RESTARTS_ENV = "COPD_TWIN_RESTARTS"   # set by the launcher: how often this node was restarted
 
 
 class Rejected(Exception):
@@ -82,6 +103,27 @@ class BlockNode(TwinNode):
         self.clock_ns = -1               # latest /clock (leading block only)
         self.leading = leads(block_cls)
         self.n_windows = None            # known once the coordinator started the run
+        self.cache = {}                  # output index -> (output msg, monitor msg or None)
+        self.requests = 0                # times we asked for our input (status 'requests')
+        self.need = None                 # {topic: index} we ask for
+        self.t_input = self.wall_now()   # last progress (input, clock or advance)
+        self.t_request = -math.inf
+        self.answered = {}               # peer -> its last 'requests' we answered
+        self.restarts = int(os.environ.get(RESTARTS_ENV, "0") or 0)
+        self.checkpoint_dir = declare_string(self, "checkpoint_dir", "",
+                                             "directory of the block's checkpoint ('' = none)")
+        self.restored = None
+        if self.checkpoint_dir:
+            os.makedirs(self.checkpoint_dir, exist_ok=True)
+            self.restored = checkpoint.load(self.checkpoint_dir, block_cls.name)
+        if self.restored is not None:
+            cp = self.restored
+            if cp.window_ns != self.window_ns:
+                raise ValueError(f"{cp.path}: window {cp.window_ns} ns, this node uses "
+                                 f"{self.window_ns} ns")
+            self.state_arrays = {k: cp.state[k].astype(np.asarray(v).dtype, copy=False)
+                                 .reshape(np.shape(v)) for k, v in self.state_arrays.items()}
+            self.k = cp.next_window
         self.retune_pending = {}         # accepted runtime parameter changes, applied between windows
         self.add_on_set_parameters_callback(self.on_set_parameters)
 
@@ -96,7 +138,12 @@ class BlockNode(TwinNode):
         if self.leading:
             self.create_subscription(Clock, CLOCK_TOPIC, self.on_clock, QOS_CLOCK)
         self.follow_coordinator()
+        self.create_subscription(KeyValue, STATUS_TOPIC, self.on_peer_status, QOS_STATUS_READER)
+        self.wall_timer(0.1, self.check_input)
         self.publish_status()
+        if self.restored is not None:
+            self.get_logger().info(f"restored from {self.restored.path}: next window {self.k}"
+                                   f" (restart {self.restarts})")
         self.get_logger().info(
             f"{b.name} block ready: window {self.n} x {self.dt:g} s, "
             f"in '{self.resolve_topic_name(b.input_signal.topic)}', "
@@ -104,7 +151,11 @@ class BlockNode(TwinNode):
 
     # --- protocol ------------------------------------------------------------------------
     def status_extra(self) -> dict:
-        return {"block": self.block.name, "n": self.n, "dt": self.dt, "next_window": self.k}
+        extra = {"block": self.block.name, "n": self.n, "dt": self.dt, "next_window": self.k,
+                 "restarts": self.restarts}
+        if self.requests:
+            extra.update(requests=self.requests, need=self.need)
+        return extra
 
     def diagnostic_values(self) -> dict:
         return {"next_window": self.k, "pending": self.pending is not None}
@@ -114,15 +165,78 @@ class BlockNode(TwinNode):
         if int(info.get("window_ns", self.window_ns)) != self.window_ns:
             self.report("config", f"window {self.window_ns} ns differs from the "
                                   f"coordinator's {info['window_ns']} ns")
-        if self.leading:
+        self.t_input = self.wall_now()
+        cp = self.restored
+        if cp is not None:              # re-publish the last output (readers drop duplicates)
+            mon = (self.encode_monitors(cp.next_window - 1, cp.monitors)
+                   if self.mon_pub is not None and cp.monitors is not None else None)
+            self.send(cp.out_index, self.encode(self.out_type, cp.out_index, cp.output), mon)
+        elif self.leading and self.k == 0:
             initial = self.block.initial_output(self.state_arrays)
-            self.out_pub.publish(self.encode(self.out_type, 0, initial))
+            self.send(0, self.encode(self.out_type, 0, initial), None)
         self.try_advance()
+
+    # --- re-sending ------------------------------------------------------------------------
+    def send(self, index: int, msg, mon) -> None:
+        self.cache[index] = (msg, mon)
+        while len(self.cache) > CACHE:
+            del self.cache[min(self.cache)]
+        self.out_pub.publish(msg)
+        if mon is not None:
+            self.mon_pub.publish(mon)
+
+    def waiting(self) -> bool:
+        """Running and waiting for the input (or, leading, the clock) of window k."""
+        if self.n_windows is None or self.finished or self.k >= self.n_windows:
+            return False
+        return self.pending is None or (self.leading and self.clock_ns < self.k * self.window_ns)
+
+    @guarded
+    def check_input(self) -> None:
+        """Ask for the input of window k if it is overdue (at once after a restart)."""
+        if not self.waiting():
+            return
+        now = self.wall_now()
+        overdue = RESEND_PERIOD if self.restarts else RESEND_AFTER
+        if now - self.t_input < overdue or now - self.t_request < RESEND_PERIOD:
+            return
+        self.t_request = now
+        self.requests += 1
+        self.need = {self.block.input_signal.topic: self.k} if self.pending is None else {}
+        if self.leading:
+            self.need[CLOCK_TOPIC] = self.k * self.window_ns
+        self.publish_status()
+
+    @guarded
+    def on_peer_status(self, msg: KeyValue) -> None:
+        self.answer(msg.key, json.loads(msg.value))
+
+    def answer(self, peer: str, info: dict) -> None:
+        """Re-send the output a peer asks for (once per request), if we still have it."""
+        requests = info.get("requests")
+        if not requests or self.answered.get(peer) == requests or peer == self.get_name():
+            return
+        self.answered[peer] = requests
+        index = (info.get("need") or {}).get(self.block.output_signal.topic)
+        if index is not None and int(index) in self.cache:
+            msg, mon = self.cache[int(index)]
+            self.out_pub.publish(msg)
+            if mon is not None:
+                self.mon_pub.publish(mon)
+            self.counts["resent"] += 1
+
+    @guarded
+    def _on_status(self, msg: KeyValue) -> None:
+        super()._on_status(msg)
+        self.answer(msg.key, json.loads(msg.value))
 
     # --- inputs --------------------------------------------------------------------------
     @guarded
     def on_clock(self, msg: Clock) -> None:
-        self.clock_ns = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
+        ns = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
+        if ns > self.clock_ns:
+            self.clock_ns = ns
+            self.t_input = self.wall_now()
         self.try_advance()
 
     @guarded
@@ -134,6 +248,7 @@ class BlockNode(TwinNode):
             if k > self.k:
                 raise Rejected("out_of_order", f"window {k} arrived, expected {self.k}")
             self.pending = self.decode(msg)
+            self.t_input = self.wall_now()
         except Rejected as e:
             self.report(e.reason, f"rejected {self.block.input_signal.topic} window {k}: {e}")
             return
@@ -204,10 +319,14 @@ class BlockNode(TwinNode):
             self.report("rejected_by_block", f"window {k}: {e}")
             return
         self.k = k + 1
+        self.t_input = self.wall_now()
         out_index = k + 1 if self.leading else k
-        self.out_pub.publish(self.encode(self.out_type, out_index, y))
-        if self.mon_pub is not None:
-            self.mon_pub.publish(self.encode_monitors(k, monitors))
+        if self.checkpoint_dir:         # before publishing: the disk is never behind the twin
+            checkpoint.save(self.checkpoint_dir, checkpoint.Checkpoint(
+                self.block.name, self.k, out_index, self.window_ns, self.state_arrays, y,
+                monitors if self.mon_pub is not None else None))
+        self.send(out_index, self.encode(self.out_type, out_index, y),
+                  self.encode_monitors(k, monitors) if self.mon_pub is not None else None)
 
     def window_info(self, w, index: int) -> None:
         w.stamp = time_msg(index * self.window_ns)

@@ -13,6 +13,14 @@ are flushed to disk every ``flush_period`` seconds (a crash leaves a partial MCA
 is moved to ``<path>`` (it embeds the rosbag2 metadata) and the directory removed.
 
 Message timestamps are the recorder's sim time (``/clock``) at reception.
+
+Windows are idempotent by index: a window message whose index this recorder already wrote for
+that topic (re-sent after a block restart), or a ``/clock`` value not above the last one, is
+not written again (counted ``duplicate``).
+
+What a crash loses: a kill -9 of the recorder leaves ``<path>.part/`` with every chunk flushed
+so far (at most ``flush_period`` = 1 s of wall time is lost, plus the MCAP summary, which
+``mcap recover`` or any chunk-by-chunk reader does without); see docs/reliability.md.
 """
 
 from __future__ import annotations
@@ -143,14 +151,22 @@ class RecorderNode(TwinNode):
 
     @guarded
     def on_raw(self, conn, topic: str, raw: bytes) -> None:
+        if topic in self.last_index:
+            index = cdr_window_index(raw)
+            if index <= self.last_index[topic][0]:
+                self.counts["duplicate"] += 1
+                return
+            self.last_index[topic][0] = index
+        elif topic == self.clock_topic:
+            ns = cdr_clock_ns(raw)
+            if ns <= self.last_clock:
+                self.counts["duplicate"] += 1
+                return
+            self.last_clock = ns
         ts = max(self.get_clock().now().nanoseconds, self.last_ts)
         self.last_ts = ts
         self.bag.write(conn, ts, raw)
         self.written += 1
-        if topic in self.last_index:
-            self.last_index[topic][0] = max(self.last_index[topic][0], cdr_window_index(raw))
-        elif topic == self.clock_topic:
-            self.last_clock = max(self.last_clock, cdr_clock_ns(raw))
 
     def diagnostic_values(self) -> dict:
         return {"messages": self.written, "path": str(self.bag.path)}
