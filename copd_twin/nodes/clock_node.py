@@ -20,7 +20,11 @@ Modes (window k covers sim time [t_k, t_{k+1}), t_k = k W):
 End: when the clock reaches ``duration`` (rounded to whole windows) and every block delivered
 its last window, the coordinator publishes the final clock and ``ending``; once the sinks
 (recorder, viz) reported ``done`` it publishes ``done``, waits for the blocks' ``done`` and
-exits 0. In realtime mode it waits up to
+exits 0. Restarted blocks (see :mod:`copd_twin.nodes.block_node`): a window index that
+arrives again is dropped (counted ``duplicate``); in lockstep the clock simply waits for the
+missing block; when a block asks for ``/clock`` in its status the current clock is published
+again; when no window came for ``RESEND_AFTER`` the coordinator asks for the ones it lacks.
+In realtime mode it waits up to
 ``drain_timeout`` wall seconds for late windows, then exits 4 if windows are missing. Exit 3:
 the participants did not come up within ``start_timeout``.
 """
@@ -39,7 +43,7 @@ from rcl_interfaces.msg import ParameterType
 from rosgraph_msgs.msg import Clock
 
 from ..model.config import ConfigError, load_scenario
-from .common import (BLOCK_NAMES, CLOCK_TOPIC, COORDINATOR, QOS_CLOCK, QOS_LOOP,
+from .common import (BLOCK_NAMES, CLOCK_TOPIC, COORDINATOR, MISSING_AFTER, QOS_CLOCK, QOS_LOOP,
                      QOS_STATUS_READER, STATUS_TOPIC, TwinNode, cdr_window_index, guarded,
                      loop_topics, message_class, run_node, time_msg, window_ns)
 from .parameters import declare, declare_double, declare_string
@@ -48,6 +52,7 @@ MODES = ("lockstep", "realtime")
 LOG_PERIOD = 2.0          # s (wall), progress / waiting messages
 STALL_WARNING = 10.0      # s (wall) without progress in lockstep -> 'stall' diagnostic
 DONE_TIMEOUT = 10.0       # s (wall) waiting for the participants' 'done' at the end
+RESEND_AFTER = 2.0        # s (wall) without a window before asking for the missing ones
 
 
 class ClockNode(TwinNode):
@@ -103,6 +108,12 @@ class ClockNode(TwinNode):
         self.t_progress = None
         self.t_end = None
         self.t_windows = []                              # wall time each window completed
+        self.requests = 0                                # times we asked for windows
+        self.need = None                                 # {topic: message index} asked for
+        self.t_request = -math.inf
+        self.answered = {}                               # block -> last request answered
+        self.seen = {}                                   # participant -> wall time of status
+        self.missing = set()                             # participants not heard of
         self.wall_timer(0.05, self.tick)
         self.get_logger().info(f"coordinator ({self.mode}) waiting for "
                                f"{', '.join(self.participants)}")
@@ -111,13 +122,19 @@ class ClockNode(TwinNode):
     def status_extra(self) -> dict:
         if self.n_windows is None:
             return {"mode": self.mode}
-        return {"mode": self.mode, "rate": self.rate, "windows": self.n_windows,
-                "window_ns": self.window_ns, "end_ns": self.end_ns}
+        extra = {"mode": self.mode, "rate": self.rate, "windows": self.n_windows,
+                 "window_ns": self.window_ns, "end_ns": self.end_ns}
+        if self.requests:
+            extra.update(requests=self.requests, need=self.need)
+        return extra
 
     def diagnostic_values(self) -> dict:
         values = {"mode": self.mode, "sim_time": max(self.clock_ns, 0) * 1e-9,
                   "windows_done": min(self.delivered.values())}
         values.update({f"late.{b}": self.late_count[b] for b in BLOCK_NAMES})
+        values["missing"] = ",".join(sorted(self.missing))
+        # realtime: the twin's outputs that depend on a missing block are stale
+        values["stale"] = ",".join(sorted(b for b in self.missing if b in BLOCK_NAMES))
         if self.t_start is not None and self.clock_ns > 0:
             elapsed = (self.t_end or self.wall_now()) - self.t_start
             values["x_real_time"] = round(self.clock_ns * 1e-9 / max(elapsed, 1e-9), 2)
@@ -126,7 +143,17 @@ class ClockNode(TwinNode):
     @guarded
     def on_participant(self, msg: KeyValue) -> None:
         if msg.key in self.participants:
-            self.statuses[msg.key] = json.loads(msg.value)
+            info = self.statuses[msg.key] = json.loads(msg.value)
+            self.seen[msg.key] = self.wall_now()
+            if msg.key in self.missing:
+                self.missing.discard(msg.key)
+                self.report("returned", f"{msg.key} is back (status {info.get('state')}, "
+                                        f"next window {info.get('next_window', '-')})",
+                            DiagnosticStatus.OK)
+            requests = info.get("requests")
+            if requests and self.answered.get(msg.key) != requests and self.clock_ns >= 0:
+                self.answered[msg.key] = requests        # a (restarted) block asks: clock again
+                self.clock_pub.publish(Clock(clock=time_msg(self.clock_ns)))
 
     # --- start-up ------------------------------------------------------------------------
     def start_problems(self) -> list:
@@ -182,6 +209,9 @@ class ClockNode(TwinNode):
         k = cdr_window_index(raw) - offset
         if k < 0:
             return                                       # the process's initial output
+        if k < self.delivered[block]:
+            self.counts["duplicate"] += 1                # re-sent after a restart: known
+            return
         if k != self.delivered[block]:
             self.report("protocol", f"{block} delivered window {k}, expected "
                                     f"{self.delivered[block]}", DiagnosticStatus.ERROR)
@@ -255,6 +285,31 @@ class ClockNode(TwinNode):
         return (f"; wall per window: first {t[0] * 1e3:.1f} ms, then median "
                 f"{np.median(t[1:]) * 1e3:.1f} ms, max {t[1:].max() * 1e3:.1f} ms")
 
+    def check_liveness(self, now: float) -> None:
+        """Report participants whose status heartbeat stopped (dead, SIGSTOPped, hung)."""
+        for p in self.participants:
+            t = self.seen.get(p)
+            if t is not None and p not in self.missing and \
+                    self.statuses.get(p, {}).get("state") != "done" and now - t > MISSING_AFTER:
+                self.missing.add(p)
+                what = ("the clock is held" if self.mode == "lockstep" and p in BLOCK_NAMES
+                        else "its outputs are stale, the twin keeps running")
+                self.report("missing", f"{p} missing: no status for {now - t:.1f} s; {what}")
+
+    def ask_for_windows(self, now: float) -> None:
+        """No window for RESEND_AFTER: ask the lagging blocks (in our status) to re-send."""
+        if now - self.t_progress < RESEND_AFTER or now - self.t_request < RESEND_AFTER:
+            return
+        k = min(self.delivered.values())
+        if k >= self.n_windows:
+            return
+        self.t_request = now
+        self.requests += 1
+        self.need = {topic: self.delivered[producer] + offset
+                     for topic, _, producer, offset in loop_topics()
+                     if self.delivered[producer] == k}
+        self.publish_status()
+
     @guarded
     def tick(self) -> None:
         now = self.wall_now()
@@ -284,6 +339,9 @@ class ClockNode(TwinNode):
                 waiting = [b for b in BLOCK_NAMES if self.delivered[b] == k]
                 self.report("stall", f"no progress for {STALL_WARNING:g} s: waiting for window "
                                      f"{k} of {', '.join(waiting)}")
+            if self.state == "running":
+                self.check_liveness(now)
+                self.ask_for_windows(now)
             if self.state == "running" and now - self.t_log > LOG_PERIOD:
                 self.t_log = now
                 self.publish_diagnostics()

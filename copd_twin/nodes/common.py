@@ -18,6 +18,11 @@ a node that starts late still sees the last status of every other node. ``/clock
 KEEP_LAST(100) (rclpy's TimeSource subscribes best effort, which matches; the recorder
 subscribes reliable KEEP_ALL).
 
+Liveness. Every participant re-publishes its status at least every ``HEARTBEAT_PERIOD`` wall
+seconds (a heartbeat): the coordinator reports a participant it has not heard of for
+``MISSING_AFTER`` (crashed, stopped, hung) on ``diagnostics`` (WARN, reason ``missing``) and
+again when it is back (``returned``).
+
 Handshake. Every participant publishes its status whenever it changes: its state
 (``waiting`` -> ``done``), the number of readers it has per topic (``readers``) and, for each
 data topic it writes, how many readers its writer has *matched* (``matched``, from the writer
@@ -84,6 +89,8 @@ QOS_DIAGNOSTICS = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
                              durability=DurabilityPolicy.VOLATILE)
 
 WALL_PERIOD = 0.1                  # s (wall), status / match polling
+HEARTBEAT_PERIOD = 0.5             # s (wall), status re-published at least this often
+MISSING_AFTER = 2.0                # s (wall) without a status: the participant is missing
 DIAGNOSTICS_PERIOD = 1.0           # s (wall), periodic diagnostics
 STATUS_ACK_TIMEOUT = 1.0           # s (wall), waiting for the coordinator to take our 'done'
 SPIN_TIMEOUT = 0.1                 # s (wall), executor wake-up (signals are seen between spins)
@@ -192,6 +199,7 @@ class TwinNode(Node):
         self._level = DiagnosticStatus.OK
         self._message = "ok"
         self._last_status = None
+        self._t_status = -1e9
         self._data_pubs = []
         self._wall = Clock(clock_type=ClockType.STEADY_TIME)
         self._status_pub = self.create_publisher(
@@ -233,8 +241,10 @@ class TwinNode(Node):
         status = {"state": self.state, "readers": self.readers(), "matched": self.matched(),
                   **self.status_extra()}
         text = json.dumps(status, sort_keys=True)
-        if force or text != self._last_status:
+        now = self.wall_now()
+        if force or text != self._last_status or now - self._t_status >= HEARTBEAT_PERIOD:
             self._last_status = text
+            self._t_status = now
             self._status_pub.publish(KeyValue(key=self.get_name(), value=text))
 
     def _poll(self):

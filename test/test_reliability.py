@@ -1,0 +1,135 @@
+"""Reliability of the distributed twin: supervision and restarts, liveness, recording safety.
+
+Each test is one launch (start-up of 6 processes is 5-10 s on 2 cores), kept short.
+"""
+import os
+import re
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+
+from conftest import REPO_ROOT
+from test_distributed import (COPD_TWIN, children_of, compare_with_in_process, read_bag,
+                              wait_for_line)
+
+
+def node_pid(launcher_pid, name):
+    pids = [pid for pid, cmd in children_of(launcher_pid).items() if f'{name}_node' in cmd]
+    assert len(pids) == 1, children_of(launcher_pid)
+    return pids[0]
+
+
+def start(env, *args):
+    return subprocess.Popen([COPD_TWIN, 'launch', *args, '--no-viz'], env=env, cwd=REPO_ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            stdin=subprocess.DEVNULL)
+
+
+def checkpoint_window(path):
+    """Next window of a block checkpoint (None while unreadable: it is replaced atomically,
+    so this only happens before the first one)."""
+    try:
+        with np.load(path) as z:
+            return int(z['meta'][1])
+    except (OSError, ValueError, KeyError):
+        return None
+
+
+def wait_for_window(path, k, timeout=30):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        got = checkpoint_window(path)
+        if got is not None and got >= k:
+            return got
+        time.sleep(0.05)
+    raise AssertionError(f'{path} did not reach window {k} within {timeout} s')
+
+
+def finish(proc, lines, timeout=90):
+    try:
+        out, _ = proc.communicate(timeout=timeout)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    return ''.join(lines) + out
+
+
+# --- 1. supervision: kill -9 of every block once, the run equals ClosedLoop ----------------------
+def test_kill9_of_each_block_restarts_from_checkpoint_and_equals_in_process(ros_env, tmp_path):
+    from copd_twin.model.config import load_params, load_scenario
+    bag = tmp_path / 'killed.mcap'
+    n = 200
+    t0 = time.monotonic()
+    proc = start(ros_env, '--duration', str(n), '--mode', 'lockstep', '--record', str(bag))
+    lines = []
+    try:
+        lines += wait_for_line(proc, r'running \d+ windows', 60)
+        time.sleep(0.5)
+        killed_at = {}
+        for name in ('sensor', 'controller', 'actuator', 'process'):
+            os.kill(node_pid(proc.pid, name), signal.SIGKILL)
+            lines += wait_for_line(proc, rf'\[{name}\] .*restored from .*next window', 40)
+            m = re.search(r'restored from (\S+): next window (\d+)', lines[-1])
+            killed_at[name] = int(m.group(2))
+            # the restarted block takes part again: 10 more windows before the next kill
+            wait_for_window(m.group(1), killed_at[name] + 10)
+    finally:
+        out = finish(proc, lines)
+    wall = time.monotonic() - t0
+    assert proc.returncode == 0, out
+    for name in ('sensor', 'controller', 'actuator', 'process'):
+        assert f'{name} died (exit status killed by SIGKILL); restarting in 0.5 s' in out, out
+        assert f'restarted {name} (restart 1 of 3)' in out, out
+    assert f'done: {n} s sim' in out, out
+    assert len(set(killed_at.values())) == 4, killed_at     # killed at different windows
+    windows, other = read_bag(bag)              # read_bag fails on a window recorded twice
+    bad = compare_with_in_process(windows, load_params('healthy'), load_scenario(None), n)
+    assert not bad, '\n'.join(bad[:20])
+    clock = [m.clock.sec + m.clock.nanosec * 1e-9 for _, m in other['/clock']]
+    assert clock[-1] == float(n) and np.all(np.diff(clock) > 0)
+    print(f'kill -9 of 4 blocks in a {n} s lockstep run: {wall:.1f} s wall; restored at '
+          f'windows {killed_at}')
+
+
+# --- 2. liveness: SIGSTOP of a block is reported, the realtime twin keeps running, recovers -----
+def test_sigstopped_block_is_reported_missing_and_the_run_recovers(ros_env, tmp_path):
+    from copd_twin.model.config import load_params, load_scenario
+    bag = tmp_path / 'stopped.mcap'
+    n = 40
+    proc = start(ros_env, '--duration', str(n), '--mode', 'realtime', '--rate', '4',
+                 '--record', str(bag))
+    lines = []
+    try:
+        lines += wait_for_line(proc, r'running \d+ windows', 60)
+        time.sleep(2.0)
+        victim = node_pid(proc.pid, 'controller')
+        os.kill(victim, signal.SIGSTOP)
+        t_stop = time.monotonic()
+        try:
+            lines += wait_for_line(proc, r'\[clock\] .*controller missing', 10)
+            detected = time.monotonic() - t_stop
+            time.sleep(max(0.0, 3.5 - detected))
+        finally:
+            os.kill(victim, signal.SIGCONT)
+        lines += wait_for_line(proc, r'\[clock\] .*controller is back', 10)
+    finally:
+        out = finish(proc, lines)
+    assert proc.returncode == 0, out
+    assert 'died' not in out and 'Traceback' not in out, out
+    windows, other = read_bag(bag)
+    # on /diagnostics: missing (WARN, outputs stale), then back; late windows, none skipped
+    messages = [(s.level, s.message, {kv.key: kv.value for kv in s.values})
+                for _, arr in other['/diagnostics'] for s in arr.status if s.name == '/clock']
+    missing = [m for m in messages if 'controller missing' in m[1]]
+    assert missing and missing[0][0] == 1 and 'stale' in missing[0][1], messages[-5:]
+    assert any(v.get('stale') == 'controller' for _, _, v in messages)
+    assert any('controller is back' in m for _, m, _ in messages)
+    assert int(messages[-1][2]['late.controller']) > 0 and messages[-1][2]['stale'] == ''
+    bad = compare_with_in_process(windows, load_params('healthy'), load_scenario(None), n)
+    assert not bad, '\n'.join(bad[:20])
+    print(f'SIGSTOP 3.5 s of the controller, realtime x4: detected after {detected:.1f} s, '
+          f'late windows {messages[-1][2]["late.controller"]}')
