@@ -2,10 +2,12 @@
 
 Each test is one launch (start-up of 6 processes is 5-10 s on 2 cores), kept short.
 """
+import json
 import os
 import re
 import signal
 import subprocess
+import textwrap
 import time
 from pathlib import Path
 
@@ -133,3 +135,44 @@ def test_sigstopped_block_is_reported_missing_and_the_run_recovers(ros_env, tmp_
     assert not bad, '\n'.join(bad[:20])
     print(f'SIGSTOP 3.5 s of the controller, realtime x4: detected after {detected:.1f} s, '
           f'late windows {messages[-1][2]["late.controller"]}')
+
+
+# --- 3. configuration errors through `copd-twin launch`: one line, file, key, range -----------
+BAD_CONFIG = textwrap.dedent('''
+    import contextlib, io, json, sys
+    from copd_twin.launch import main
+    d = sys.argv[1]
+    files = {"syntax.yaml": "lungs:\\n  R: [1, 2\\n", "key.yaml": "lungs:\\n  Rx: 2.0\\n",
+             "value.yaml": "lungs:\\n  R: -3.0\\n", "scen.yaml": "duration: -4\\n"}
+    for name, text in files.items():
+        open(f"{d}/{name}", "w").write(text)
+    out = []
+    for args in (["--preset", f"{d}/syntax.yaml"], ["--preset", f"{d}/key.yaml"],
+                 ["--preset", f"{d}/value.yaml"], ["--scenario", f"{d}/scen.yaml"],
+                 ["--preset", "nope"], ["--scenario", "nope"], ["--max-restarts", "-1"]):
+        err = io.StringIO()
+        with contextlib.redirect_stderr(err):
+            code = main(["launch", *args, "--no-viz"])
+        out.append([code, err.getvalue()])
+    print(json.dumps(out))
+''')
+
+
+def test_launch_refuses_invalid_config_files_in_one_line(ros_env, venv_python, tmp_path):
+    res = subprocess.run([venv_python, '-c', BAD_CONFIG, str(tmp_path)], env=ros_env, cwd='/',
+                         capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL)
+    assert res.returncode == 0, res.stderr
+    results = json.loads(res.stdout.strip().splitlines()[-1])
+    expected = (
+        [f'{tmp_path}/syntax.yaml: invalid YAML'],
+        [f'{tmp_path}/key.yaml: lungs.Rx is not a parameter', 'known in lungs:', 'E_T'],
+        [f'{tmp_path}/value.yaml: lungs.R = -3 is outside the allowed range [0, inf]'],
+        [f'{tmp_path}/scen.yaml: scenario.duration must be positive'],
+        ["unknown preset 'nope' (valid: ", 'healthy', 'emphysema'],
+        ["unknown scenario 'nope' (valid: ", 'rest'],
+        ['--max-restarts must be >= 0'])
+    for (code, err), parts in zip(results, expected):
+        lines = err.strip().splitlines()
+        assert code == 2 and len(lines) == 1, (code, err)
+        assert lines[0].startswith('copd-twin launch: error: '), err
+        assert all(p in lines[0] for p in parts), (parts, err)
