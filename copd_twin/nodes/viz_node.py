@@ -195,9 +195,9 @@ class VizNode(TwinNode):
             cpu0, w0 = self.cpu_start or (0.0, 0)
             cpu, windows = time.process_time() - cpu0, self.log.windows - w0
             self.get_logger().info(
-                f"logged {self.log.windows} block windows ({self.received} messages); CPU "
-                f"during the run {cpu:.2f} s = {1e3 * cpu / max(1, windows):.2f} ms per block "
-                f"window (start-up {cpu0:.2f} s)")
+                f"logged {self.log.windows} windowed messages ({self.received} messages in "
+                f"all); CPU during the run {cpu:.2f} s = {1e3 * cpu / max(1, windows):.2f} ms "
+                f"per windowed message (start-up {cpu0:.2f} s)")
             import rerun as rr
             rr.disconnect(recording=self.rec)
             self.log = None
