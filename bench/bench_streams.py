@@ -144,10 +144,10 @@ def main(argv=None) -> int:
 
     free = ros_free()
     ns = f"bench{os.getpid()}"
-    env = {"PATH": f"{ROOT / '.venv' / 'bin'}:/usr/bin:/bin", "HOME": os.environ.get("HOME", "/root"),
-           "PYTHONUNBUFFERED": "1", "ROS_DOMAIN_ID": str(int(os.environ.get("BENCH_DOMAIN",
-                                                                             os.getpid() % 80 + 20))),
-           "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    domain = os.environ.get("BENCH_DOMAIN", str(os.getpid() % 80 + 20))
+    env = {"PATH": f"{ROOT / '.venv' / 'bin'}:/usr/bin:/bin",
+           "HOME": os.environ.get("HOME", "/root"), "PYTHONUNBUFFERED": "1",
+           "ROS_DOMAIN_ID": domain, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
     duration = args.seconds + 40.0
     procs = [start(["-m", "copd_twin.nodes.observer_node", "--ros-args", "-r", f"__ns:=/{ns}",

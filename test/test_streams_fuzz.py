@@ -6,11 +6,10 @@ files), rosbag2/MCAP files (messages and damaged files), and live readings into 
 """
 import math
 import shutil
-import string
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from streams_helpers import write_bag

@@ -15,7 +15,6 @@ from copd_twin.model.gas_laws import mwc_saturation
 from copd_twin.model.loop import ClosedLoop
 from copd_twin.model.params import Params
 from copd_twin.model.config import load_params
-from copd_twin.model.scenario import Scenario
 from copd_twin.streams.alerts import ACTIVE, CLEARED, RAISED, AlertEngine, load_config
 from copd_twin.streams.drive import GasOverride, MeasuredFiO2
 from copd_twin.streams.observer import HELD, MEASURED, PREDICTION, Observer
@@ -266,7 +265,8 @@ def test_measured_blood_gas_drives_the_sensor():
     gases = {k: v.copy() for k, v in loop.gases.items()}
     out, n = override.apply(1.0, 1e-3, gases)
     assert n == 3 * 500
-    assert np.all(out["p_o2_sa"][500:] == 55.0) and np.all(out["p_o2_sa"][:500] == gases["p_o2_sa"][:500])
+    assert np.all(out["p_o2_sa"][500:] == 55.0)
+    assert np.all(out["p_o2_sa"][:500] == gases["p_o2_sa"][:500])
     assert np.all(out["hco3_sa"][500:] == pytest.approx(0.030))
     assert out["p_o2_b"] is gases["p_o2_b"]                      # brain gases stay simulated
     sensed, _ = loop.blocks["sensor"].advance(1, {}, out)

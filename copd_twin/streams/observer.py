@@ -57,7 +57,6 @@ class Observer:
         self.publish_predictions = bool(obs.get("publish_predictions", True))
         self.max_wait = float(obs.get("max_wait", 0.02))
         self.last_valid = {}          # signal -> time of its last valid sample
-        self.observed = set()         # signals that had at least one reading
         self.pending = []             # (signal, t, value, source, wall time of arrival)
 
     # --- inputs ---------------------------------------------------------------------------
@@ -103,7 +102,6 @@ class Observer:
                 samples.append((signal, reading.t + i * reading.sample_period, float(arr[i])))
         samples += [(name, reading.t, v) for name, v in checked.derived.items()]
         for signal, t, v in samples:
-            self.observed.add(signal)
             self.last_valid[signal] = max(t, self.last_valid.get(signal, -math.inf))
             alerts += self.alerts.on_valid(signal, t)
             alerts += self.alerts.on_sample(signal, t, v)

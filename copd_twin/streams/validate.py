@@ -33,6 +33,7 @@ VALUE_REASONS = ("nan", "inf", "zero_missing", "negative", "out_of_range")
 READER_REASONS = ("empty", "unparseable", "malformed_row", "unknown_unit")
 REASONS = TIME_REASONS + VALUE_REASONS + READER_REASONS
 FLAGS = ("unit_converted", "gap")
+NOT_MEASURED = ("nan", "empty")   # counted, but no warning: a device reports what it measures
 
 TIME_EPS = 1e-6        # s: samples closer than this are at the same time (duplicates)
 GAP_FACTOR = 3.0       # an interval over 3 typical intervals is a gap
@@ -88,7 +89,6 @@ class Counts:
 class StreamState:
     """What the validator remembers of one signal's stream."""
     last_t: float = -math.inf       # time of the last accepted sample
-    last_value: float = math.nan
     typical: float = math.nan       # running typical interval between accepted samples [s]
 
 
@@ -101,10 +101,6 @@ class Checked:
     ok: np.ndarray         # bool
     reasons: list          # '' for accepted samples, else the reason
     flags: list            # tuple of flags per sample
-
-    @property
-    def n_accepted(self) -> int:
-        return int(np.count_nonzero(self.ok))
 
 
 class Validator:
@@ -158,8 +154,7 @@ class Validator:
         state = self.streams[signal]
         flags = [()] * n
         for i in range(n):
-            reasons[i], flags[i] = self._order(state, spec, t[i], float(v[i]), reasons[i],
-                                               bool(converted[i]))
+            reasons[i], flags[i] = self._order(state, spec, t[i], reasons[i], bool(converted[i]))
         ok = reasons == ""
         v[~ok] = np.nan
         self._count(signal, reasons, flags)
@@ -193,7 +188,7 @@ class Validator:
                 reason = "time_future"
             elif t < clock - spec.max_past:
                 reason = "time_too_old"
-        reason, flags = self._order(self.streams[signal], spec, t, v, reason, converted)
+        reason, flags = self._order(self.streams[signal], spec, t, reason, converted)
         c = self.counts
         if reason:
             c.reject(signal, reason)
@@ -205,7 +200,7 @@ class Validator:
                        np.array([not reason]), [reason], [flags])
 
     @staticmethod
-    def _order(state, spec, t: float, v: float, reason: str, converted: bool) -> tuple:
+    def _order(state, spec, t: float, reason: str, converted: bool) -> tuple:
         """(reason, flags) of a sample after its value and clock checks, in stream order;
         an accepted sample moves the stream on (last time, typical interval)."""
         if reason in ("bad_time", "time_future", "time_too_old"):
@@ -226,7 +221,6 @@ class Validator:
                 state.typical = (dt if not math.isfinite(state.typical) else
                                  (1 - TYPICAL_WEIGHT) * state.typical + TYPICAL_WEIGHT * dt)
         state.last_t = t
-        state.last_value = v
         return "", flags
 
     def _count(self, signal: str, reasons: np.ndarray, flags: list) -> None:
@@ -252,8 +246,8 @@ def diagnostic_statuses(counts: Counts, prefix: str, hardware_id: str = "",
     """diagnostic_msgs/DiagnosticStatus-shaped dicts: one per signal or source with counts.
 
     ``level`` is 0 (OK) when nothing was rejected or flagged since ``previous`` (an earlier
-    :meth:`Counts.snapshot`), 1 (WARN) otherwise (NaN, the messages' "not measured", alone
-    leaves it OK); ``values`` holds ``accepted``,
+    :meth:`Counts.snapshot`), 1 (WARN) otherwise (NaN and empty cells, "not measured", alone
+    leave it OK); ``values`` holds ``accepted``,
     ``rejected.<reason>`` and ``flagged.<flag>`` (cumulative) as strings.
     """
     snap = counts.snapshot()
@@ -263,15 +257,16 @@ def diagnostic_statuses(counts: Counts, prefix: str, hardware_id: str = "",
         rej = snap["rejected"].get(name, {})
         fl = snap["flagged"].get(name, {})
         prev_rej = prev["rejected"].get(name, {})
-        changed = any(n != prev_rej.get(r, 0) for r, n in rej.items() if r != "nan") \
-            or fl != prev["flagged"].get(name, {})
+        changed = fl != prev["flagged"].get(name, {}) or any(
+            n != prev_rej.get(r, 0) for r, n in rej.items() if r not in NOT_MEASURED)
         values = {"accepted": snap["accepted"].get(name, 0)}
         values.update({f"rejected.{r}": n for r, n in sorted(rej.items())})
         values.update({f"flagged.{f}": n for f, n in sorted(fl.items())})
-        n_rej = sum(rej.values())
-        msg = (f"{values['accepted']} accepted, {n_rej} rejected"
-               + (" (" + ", ".join(f"{r} {n}" for r, n in sorted(rej.items())) + ")" if rej else "")
-               + (", flagged: " + ", ".join(f"{f} {n}" for f, n in sorted(fl.items())) if fl else ""))
+        msg = f"{values['accepted']} accepted, {sum(rej.values())} rejected"
+        if rej:
+            msg += " (" + ", ".join(f"{r} {n}" for r, n in sorted(rej.items())) + ")"
+        if fl:
+            msg += ", flagged: " + ", ".join(f"{f} {n}" for f, n in sorted(fl.items()))
         out.append({"name": f"{prefix}/{name}", "level": 1 if changed else 0, "message": msg,
                     "hardware_id": hardware_id,
                     "values": {k: str(v) for k, v in values.items()}})
