@@ -45,7 +45,14 @@ END_GRACE = 15.0           # s the other nodes may take to exit once the coordin
 START_TIMEOUT = 120.0      # s (wall) the coordinator waits for the participants
 MAX_RESTARTS = 3           # restarts per node by default
 BACKOFF = 0.5              # s before the first restart, doubled for each further one
-RESTARTABLE = BLOCKS       # nodes whose state lives in a checkpoint
+RESTARTABLE = (*BLOCKS, "recorder")   # blocks resume from their checkpoint; the recorder
+                                       # starts a new file segment (segment_path)
+
+
+def segment_path(path: str, n: int) -> str:
+    """File of the recorder's n-th restart: ``run.mcap`` -> ``run.1.mcap``."""
+    p = Path(path)
+    return str(p.with_name(f"{p.stem}.{n}{p.suffix}")) if n else str(p)
 _NAMESPACE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*(/[A-Za-z][A-Za-z0-9_]*)*$")
 
 
@@ -252,7 +259,17 @@ def run_launch(args) -> int:
                 if now >= t:
                     del restart_at[i]
                     old = children[i]
-                    children[i] = Child(old.name, old.label, old.cmd, lock, old.restarts + 1)
+                    cmd = old.cmd
+                    if old.name == "recorder":        # a new segment, never the old file
+                        seg = dict(params["recorder"],
+                                   path=segment_path(params["recorder"]["path"],
+                                                     old.restarts + 1))
+                        pfile = run_dir / f"recorder.{old.restarts + 1}.yaml"
+                        pfile.write_text(yaml.safe_dump({"/**": {"ros__parameters": seg}}))
+                        cmd = [*cmd, "--params-file", str(pfile)]
+                        print(f"copd-twin launch: recording continues in {seg['path']}",
+                              flush=True)
+                    children[i] = Child(old.name, old.label, cmd, lock, old.restarts + 1)
                     print(f"copd-twin launch: restarted {old.label} (restart "
                           f"{old.restarts + 1} of {args.max_restarts})", flush=True)
             failed = [(i, c) for i, c in enumerate(children)

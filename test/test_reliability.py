@@ -9,6 +9,7 @@ import signal
 import subprocess
 import textwrap
 import time
+from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
@@ -176,3 +177,84 @@ def test_launch_refuses_invalid_config_files_in_one_line(ros_env, venv_python, t
         assert code == 2 and len(lines) == 1, (code, err)
         assert lines[0].startswith('copd-twin launch: error: '), err
         assert all(p in lines[0] for p in parts), (parts, err)
+
+
+# --- 4. recording safety: kill -9 of the recorder ---------------------------------------------
+def read_partial(part_dir):
+    """{topic: {index: msg}} of the window topics in the MCAP a killed recorder left in
+    ``FILE.part/``: read record by record up to where the file ends (no summary)."""
+    from mcap.exceptions import McapError
+    from mcap.records import Channel, Message, Schema
+    from mcap.stream_reader import StreamReader
+    from copd_twin.nodes.recorder_node import make_typestore
+    store = make_typestore()
+    (path,) = Path(part_dir).glob('*.mcap')
+    channels, schemas, windows, ended = {}, {}, defaultdict(dict), None
+    with open(path, 'rb') as f:
+        try:
+            for rec in StreamReader(f, emit_chunks=False).records:
+                if isinstance(rec, Schema):
+                    schemas[rec.id] = rec.name
+                elif isinstance(rec, Channel):
+                    channels[rec.id] = (rec.topic, schemas[rec.schema_id])
+                elif isinstance(rec, Message):
+                    topic, msgtype = channels[rec.channel_id]
+                    msg = store.deserialize_cdr(rec.data, msgtype)
+                    if hasattr(msg, 'window'):
+                        windows[topic][msg.window.index] = msg
+        except (McapError, EOFError) as e:        # the unflushed tail and the summary
+            ended = type(e).__name__
+    return windows, ended
+
+
+def complete_windows(windows):
+    """Windows 0..n-1 present on every loop / monitor topic (blood gases up to n)."""
+    def prefix(d):
+        k = 0
+        while k in d:
+            k += 1
+        return k
+    n = min(prefix(d) - (1 if t == '/blood_gases' else 0) for t, d in windows.items())
+    return max(n, 0)
+
+
+def test_kill9_of_the_recorder_leaves_a_readable_file_and_recording_goes_on(ros_env,
+                                                                           tmp_path):
+    from copd_twin.model.config import load_params, load_scenario
+    bag = tmp_path / 'r.mcap'
+    n, rate, t_kill = 24, 2.0, 4.0
+    proc = start(ros_env, '--duration', str(n), '--mode', 'realtime', '--rate', str(rate),
+                 '--record', str(bag))
+    lines = []
+    try:
+        lines += wait_for_line(proc, r'running \d+ windows', 60)
+        time.sleep(t_kill)
+        os.kill(node_pid(proc.pid, 'recorder'), signal.SIGKILL)
+    finally:
+        out = finish(proc, lines)
+    assert proc.returncode == 0, out                 # the twin survived the recorder crash
+    assert 'recorder died (exit status killed by SIGKILL); restarting in 0.5 s' in out, out
+    assert f'recording continues in {tmp_path}/r.1.mcap' in out, out
+    # the crashed segment: readable record by record up to its last flush
+    part, ended = read_partial(str(bag) + '.part')
+    assert ended is not None and not bag.exists()
+    k_part = complete_windows(part)
+    # bound: at most flush_period (1 s wall) = rate sim s lost, + 2 s wall of slack for the
+    # pipe that told us 'running' and a loaded machine
+    assert k_part >= rate * (t_kill - 1.0 - 2.0), (k_part, out)
+    # the new segment: a complete bag, from when the recorder was back to the end
+    seg, _ = read_bag(tmp_path / 'r.1.mcap')
+    first = min(seg['/sensed_gases'])
+    assert max(seg['/sensed_gases']) == n - 1
+    merged = defaultdict(dict)
+    for w in (part, seg):
+        for topic, d in w.items():
+            merged[topic].update(d)
+    bad = compare_with_in_process(merged, load_params('healthy'), load_scenario(None), n)
+    gap = set(range(k_part, first))
+    wrong = [b for b in bad if not (b.endswith(' missing')
+                                    and int(b.split('[')[1].split(']')[0]) in gap | {first})]
+    assert not wrong, '\n'.join(wrong[:20])
+    print(f'recorder killed at ~{t_kill * rate:g} s sim (realtime x{rate:g}): first segment '
+          f'holds windows 0-{k_part - 1}, new segment {first}-{n - 1} '
+          f'(gap of {first - k_part} windows = the restart)')
