@@ -80,6 +80,9 @@ def add_launch_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--record", default=None, metavar="FILE.mcap",
                    help="record every twin topic into this rosbag2 MCAP file")
     p.add_argument("--no-viz", action="store_true", help="do not start the viz node")
+    p.add_argument("--nodes", default="", metavar="A,B,...",
+                   help="start only these nodes of the twin (e.g. sensor,controller here, the "
+                        "rest on another host); the coordinator still waits for all")
     p.add_argument("--max-restarts", type=int, default=MAX_RESTARTS, metavar="N",
                    help="restart a block that dies at most N times, after 0.5, 1, 2 ... s "
                         f"(0 = never; default: {MAX_RESTARTS})")
@@ -227,6 +230,14 @@ def run_launch(args) -> int:
     if viewer.enabled and viz_available():
         names.append("viz")
     participants = [n for n in names if n != "clock"]
+    if args.nodes:
+        here = [n.strip() for n in args.nodes.split(",") if n.strip()]
+        unknown = [n for n in here if n not in names]
+        if unknown:
+            print(f"copd-twin launch: error: --nodes: {', '.join(unknown)} not in this twin "
+                  f"(valid: {', '.join(names)})", file=sys.stderr)
+            return 2
+        names = [n for n in names if n in here]
     run_dir = Path(tempfile.mkdtemp(prefix="copd-twin-launch-"))
     params = node_parameters(args, settings, participants,
                              run_dir / "checkpoints" if args.max_restarts else None)
@@ -291,7 +302,10 @@ def run_launch(args) -> int:
             if fatal:
                 status = 1
                 break
-            if coordinator.poll() == 0:
+            if coordinator.name != "clock":       # --nodes: the coordinator is elsewhere
+                if all(c.poll() == 0 for c in children):
+                    break
+            elif coordinator.poll() == 0:
                 t_end = t_end or time.monotonic()
                 if all(c.poll() == 0 for c in children):
                     break

@@ -13,6 +13,7 @@ from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from conftest import REPO_ROOT
 from test_distributed import (COPD_TWIN, children_of, compare_with_in_process, read_bag,
@@ -258,3 +259,66 @@ def test_kill9_of_the_recorder_leaves_a_readable_file_and_recording_goes_on(ros_
     print(f'recorder killed at ~{t_kill * rate:g} s sim (realtime x{rate:g}): first segment '
           f'holds windows 0-{k_part - 1}, new segment {first}-{n - 1} '
           f'(gap of {first - k_part} windows = the restart)')
+
+
+# --- 5. several hosts: two network namespaces joined by a veth pair ----------------------------
+def _ip(*args):
+    return subprocess.run(['ip', *args], capture_output=True, text=True, timeout=10)
+
+
+@pytest.fixture
+def two_hosts():
+    """Network namespaces A (10.231.x.1) and B (.2) joined by a veth pair, removed after."""
+    import shutil
+    tag = os.getpid() % 10000
+    a, b, net = f'ctA{tag}', f'ctB{tag}', f'10.{231}.{tag % 250}'
+    if shutil.which('ip') is None or os.geteuid() != 0:
+        pytest.skip('needs root and iproute2 (ip netns) to make two network namespaces')
+    res = _ip('netns', 'add', a)
+    if res.returncode != 0:
+        pytest.skip(f'cannot create network namespaces: {res.stderr.strip()}')
+    try:
+        steps = [('netns', 'add', b),
+                 ('link', 'add', f'v{a}', 'type', 'veth', 'peer', 'name', f'v{b}'),
+                 ('link', 'set', f'v{a}', 'netns', a), ('link', 'set', f'v{b}', 'netns', b),
+                 ('-n', a, 'addr', 'add', f'{net}.1/24', 'dev', f'v{a}'),
+                 ('-n', b, 'addr', 'add', f'{net}.2/24', 'dev', f'v{b}'),
+                 ('-n', a, 'link', 'set', f'v{a}', 'up'), ('-n', b, 'link', 'set', f'v{b}', 'up'),
+                 ('-n', a, 'link', 'set', 'lo', 'up'), ('-n', b, 'link', 'set', 'lo', 'up')]
+        for step in steps:
+            res = _ip(*step)
+            if res.returncode != 0:
+                pytest.skip(f'cannot set up the veth pair (ip {" ".join(step)}): '
+                            f'{res.stderr.strip()}')
+        yield (a, f'{net}.1'), (b, f'{net}.2')
+    finally:
+        _ip('netns', 'del', a)
+        _ip('netns', 'del', b)
+
+
+def test_twin_split_across_two_hosts_equals_in_process(ros_env, tmp_path, two_hosts):
+    """sensor + controller on host A, clock + actuator + process + recorder on host B."""
+    from copd_twin.model.config import load_params, load_scenario
+    (a, ip_a), (b, ip_b) = two_hosts
+    bag = tmp_path / 'split.mcap'
+    n = 20
+    procs = {}
+    # UDPv4 only: otherwise Fast DDS finds the other side through the shared /dev/shm;
+    # LOCALHOST discovery + the other host as a static peer (no multicast needed)
+    for ns, peer, nodes, extra in ((a, ip_b, 'sensor,controller', []),
+                                   (b, ip_a, 'clock,actuator,process,recorder',
+                                    ['--record', str(bag)])):
+        env = {**ros_env, 'FASTDDS_BUILTIN_TRANSPORTS': 'UDPv4', 'ROS_STATIC_PEERS': peer}
+        procs[ns] = subprocess.Popen(
+            ['ip', 'netns', 'exec', ns, 'env', '-i', *[f'{k}={v}' for k, v in env.items()],
+             COPD_TWIN, 'launch', '--duration', str(n), '--nodes', nodes, '--no-viz', *extra],
+            cwd=REPO_ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+            stdin=subprocess.DEVNULL)
+    outs = {ns: finish(p, [], timeout=90) for ns, p in procs.items()}
+    for ns, p in procs.items():
+        assert p.returncode == 0, outs[ns]
+    assert f'done: {n} s sim' in outs[b]
+    assert '[sensor]' in outs[a] and '[sensor]' not in outs[b]
+    windows, _ = read_bag(bag)
+    bad = compare_with_in_process(windows, load_params('healthy'), load_scenario(None), n)
+    assert not bad, '\n'.join(bad[:20])
