@@ -17,6 +17,7 @@ and reports ``done``.
 
 from __future__ import annotations
 
+import os
 import time
 
 from diagnostic_msgs.msg import DiagnosticArray, KeyValue
@@ -30,7 +31,9 @@ from .common import (CLOCK_TOPIC, DIAGNOSTICS_TOPIC, QOS_CLOCK, QOS_DIAGNOSTICS,
                      run_node, window_topics)
 from .parameters import declare, declare_double, declare_string
 
-DRAIN_TIMEOUT = 5.0       # s (wall) after 'done' to wait for the last windows in flight
+DRAIN_TIMEOUT = 10.0      # s (wall) after 'done' to work off the windows still queued
+NICE = 10                 # the viz runs below the twin's priority: a busy machine slows the view,
+                          # not the twin (the windows queue up and are logged when there is time)
 QOS_ANY = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT,
                      history=HistoryPolicy.KEEP_LAST)
 
@@ -61,6 +64,11 @@ class VizNode(TwinNode):
                                "series (0: every sample)", (0.0, 1e6))
         flush = declare_double(self, "flush_period", FLUSH_PERIOD,
                                "wall s between sends to Rerun", (0.01, 60.0))
+        nice = int(declare_double(self, "nice", NICE, "CPU niceness increment of the viz "
+                                  "process and its viewer server (0: the twin's priority)",
+                                  (0.0, 19.0)))
+        if nice:
+            os.nice(nice)              # before starting the viewer server: it inherits it
         scenario_file = declare_string(self, "scenario_file", "", "scenario name or YAML "
                                        "(its schedule goes to the event log)")
         declare_string(self, "preset", "healthy", "parameter preset of the twin (unused)")

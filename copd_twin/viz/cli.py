@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 
 GRPC_PORT, WEB_PORT = 9876, 9090      # as copd_twin.viz.server (not imported here: it is light)
+VIEWER_NICE = 10                      # the live viewer server runs below the twin's priority
 
 
 def add_viz_arguments(parser: argparse.ArgumentParser) -> None:
@@ -81,7 +82,8 @@ class Viewer:
         if not self.serves:
             return
         from .server import ViewerServer
-        self.server = ViewerServer(self.args.rerun_port, self.args.rerun_web_port).start()
+        self.server = ViewerServer(self.args.rerun_port, self.args.rerun_web_port,
+                                   nice=VIEWER_NICE).start()
         print(f"copd-twin: live view at {self.server.web_url}", file=out, flush=True)
 
     def node_parameters(self) -> dict:

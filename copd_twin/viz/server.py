@@ -83,19 +83,21 @@ def free_port(host: str = HOST) -> int:
 class ViewerServer:
     """The rerun binary serving the web viewer and a gRPC proxy on 127.0.0.1.
 
-    ``files``: .rrd files to serve instead of (or besides) live data. Use as a context manager,
+    ``files``: .rrd files to serve instead of (or besides) live data. ``nice``: run the server
+    at a lower CPU priority (the twin's nodes first). Use as a context manager,
     or :meth:`start` / :meth:`stop`. ``log``: file object for the server's output (default:
     discarded; its first lines are the analytics notice and the addresses).
     """
 
     def __init__(self, grpc_port: int = GRPC_PORT, web_port: int = WEB_PORT, files=(),
-                 memory_limit: str = MEMORY_LIMIT, log=None, host: str = HOST):
+                 memory_limit: str = MEMORY_LIMIT, log=None, host: str = HOST, nice: int = 0):
         self.host = host
         self.grpc_port = grpc_port or free_port(host)
         self.web_port = web_port or free_port(host)
         self.files = [str(f) for f in files]
         self.memory_limit = memory_limit
         self.log = log
+        self.nice = nice          # niceness increment of the server (the twin goes first)
         self.proc = None
 
     @property
@@ -119,9 +121,11 @@ class ViewerServer:
                               f"other ports (--rerun-port / --rerun-web-port)")
         out = self.log if self.log is not None else subprocess.DEVNULL
         env = {**os.environ, "RUST_LOG": os.environ.get("RUST_LOG", "warn")}
+        nice = self.nice
         self.proc = subprocess.Popen(self.command, stdin=subprocess.DEVNULL, stdout=out,
                                      stderr=subprocess.STDOUT, env=env,
-                                     start_new_session=True)
+                                     start_new_session=True,
+                                     preexec_fn=(lambda: os.nice(nice)) if nice else None)
         try:
             wait_for_port(self.grpc_port, self.host, timeout, self.proc)
             wait_for_port(self.web_port, self.host, timeout, self.proc)
