@@ -307,3 +307,18 @@ def test_an_error_in_the_logging_thread_reaches_the_caller():
     rr.memory_recording(recording=rec)
     with pytest.raises(RuntimeError, match="broken sink"):
         log_loop(Broken(rec), ClosedLoop(), 3.0)
+
+
+def test_an_in_process_trace_is_saved_when_asked(tmp_path, spirometry_trace):
+    import argparse
+    from copd_twin.viz.cli import add_trace_arguments, save_trace_if_asked
+    p = argparse.ArgumentParser()
+    add_trace_arguments(p)
+    save_trace_if_asked(spirometry_trace, p.parse_args([]))             # not asked: nothing
+    out = tmp_path / "sim.rrd"
+    save_trace_if_asked(spirometry_trace.window(0.0, 5.0),
+                        p.parse_args(["--rerun-save", str(out)]))
+    data, _ = read_rrd(out)
+    assert data["/process/lungs/volume"][0] == 5 * 50
+    with pytest.raises(ValueError, match="new .rrd"):
+        save_trace_if_asked(spirometry_trace, p.parse_args(["--rerun-save", str(out)]))

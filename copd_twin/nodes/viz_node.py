@@ -4,8 +4,10 @@ A participant of the run (status handshake of :mod:`.common`) that only reads: t
 signals and every ``<block>/monitor`` (QoS as the writers: reliable, KEEP_ALL), ``diagnostics``,
 ``twin_status``, ``/clock``, the measurement streams (``measured/<stream>``) and the observer's
 ``observer/<signal>`` (best effort, which matches any writer) and ``alerts`` (as the observer
-writes them: reliable, transient local). Everything is handed to :class:`copd_twin.viz.logger.TwinLogger`
-(no Rerun calls here); it buffers windows and a wall-time timer flushes them.
+writes them: reliable, transient local). Windows are decoded from their CDR bytes
+(:mod:`copd_twin.viz.cdr`) and everything is handed to
+:class:`copd_twin.viz.logger.TwinLogger` (no Rerun calls here); it buffers windows and a
+wall-time timer flushes them. The node runs at nice 10 (parameter ``nice``).
 
 Parameters: ``rerun_connect`` (gRPC URL of a running viewer or server, e.g. the one
 ``copd-twin launch`` starts on 127.0.0.1), ``rerun_save`` (an .rrd file), ``serve`` (start a
@@ -25,7 +27,7 @@ from rcl_interfaces.msg import ParameterType
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
-from ..model.config import ConfigError, load_scenario
+from ..model.config import load_scenario
 from .common import (CLOCK_TOPIC, DIAGNOSTICS_TOPIC, QOS_CLOCK, QOS_DIAGNOSTICS, QOS_LOOP,
                      QOS_STATUS_READER, STATUS_TOPIC, TwinNode, guarded, message_class,
                      run_node, window_topics)

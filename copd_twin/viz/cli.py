@@ -1,6 +1,8 @@
 """Command-line pieces of the visualization, for ``copd-twin`` (no rerun import at load time).
 
 - :func:`add_view_parser`: the ``view`` sub-command (``copd-twin view FILE.rrd|FILE.mcap``);
+- :func:`add_trace_arguments` / :func:`save_trace_if_asked`: ``--rerun-save`` for the
+  in-process commands (``simulate``, ``spirometry``);
 - :func:`add_viz_arguments`: ``--rerun-save``, ``--rerun-connect``, ``--no-viz``,
   ``--no-viewer``, ``--rerun-port``, ``--rerun-web-port``, ``--viz-rate`` for ``launch``;
 - :class:`Viewer`: what ``launch`` does with them: checks (:func:`check_viz_options`), the
@@ -110,6 +112,24 @@ class Viewer:
     def stop(self) -> None:
         if self.server is not None:
             self.server.stop()
+
+
+# --- copd-twin simulate / spirometry: the in-process run into a recording ----------------------
+def add_trace_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--rerun-save FILE.rrd`` for the in-process commands (simulate, spirometry)."""
+    parser.add_argument("--rerun-save", default=None, metavar="FILE.rrd",
+                        help="also write the run to a Rerun recording (copd-twin view FILE.rrd)")
+
+
+def save_trace_if_asked(trace, args) -> None:
+    """After an in-process run: write ``trace`` to ``args.rerun_save`` if it was given."""
+    path = getattr(args, "rerun_save", None)
+    if not path:
+        return
+    if not path.endswith(".rrd") or Path(path).exists():
+        raise ValueError(f"--rerun-save {path}: a new .rrd file name is required")
+    from .replay import save_trace
+    save_trace(trace, path)
 
 
 # --- copd-twin view ---------------------------------------------------------------------------

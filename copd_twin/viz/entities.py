@@ -2,8 +2,9 @@
 
 The tree mirrors the block diagram of :mod:`copd_twin.model.signals`::
 
-    process/lungs/...        process/circulation/...     process/blood_gases/...  (its output)
-    sensor/sensed_gases/...  controller/drive/...  controller/...  actuator/actuation/...  actuator/...
+    process/lungs/...    process/circulation/...    process/blood_gases/...  (its output)
+    sensor/sensed_gases/...    controller/drive/...  controller/...
+    actuator/actuation/...     actuator/...
 
 A *source* is what a window of samples comes from: a loop signal (its topic name, e.g.
 ``blood_gases``) or a block's monitors (the block name, e.g. ``process``, topic

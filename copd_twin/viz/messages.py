@@ -24,7 +24,7 @@ import math
 import numpy as np
 
 from ..model.signals import LOOP, MONITOR_TOPIC
-from .entities import EVENTS, MEASURED
+from .entities import MEASURED
 
 SIGNAL_TOPICS = {sig.topic for sig in LOOP}
 _LEVELS = {0: "INFO", 1: "WARN", 2: "ERROR", 3: "WARN"}   # diagnostic_msgs levels (3 = STALE)
@@ -189,6 +189,3 @@ def dispatch(log, kind: str, key: str, msg, t: float | None = None, units=None) 
     elif kind == "measured":
         log_measured(log, key, msg, (units or {}).get(key))
     # 'clock': the viz node logs the real-time factor itself
-
-
-EVENT_PATHS = {k: f"{EVENTS}/{k}" for k in ("alerts", "diagnostics", "scenario", "twin")}
