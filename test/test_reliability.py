@@ -322,3 +322,17 @@ def test_twin_split_across_two_hosts_equals_in_process(ros_env, tmp_path, two_ho
     windows, _ = read_bag(bag)
     bad = compare_with_in_process(windows, load_params('healthy'), load_scenario(None), n)
     assert not bad, '\n'.join(bad[:20])
+
+
+# --- 6. soak, short: the full 24 h is bench/bench_soak.py ---------------------------------------
+def test_short_soak_no_nan_no_memory_growth_steady(venv_python, ros_env):
+    code = ('import sys; sys.path.insert(0, "bench"); import bench_soak, json; '
+            'r = bench_soak.soak(0.5, log=lambda s: None, period=300.0); '
+            'print(json.dumps({k: r[k] for k in ("ok", "nonfinite", "rss_growth", "drift", "wall")}))')
+    res = subprocess.run([venv_python, '-c', code], env=ros_env, cwd=REPO_ROOT,
+                         capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL)
+    assert res.returncode == 0, res.stderr
+    r = json.loads(res.stdout.strip().splitlines()[-1])
+    assert r['ok'] and r['nonfinite'] == 0 and r['rss_growth'] <= 0.05, r
+    print(f"30 min sim soak (6 blocks of 5 min): {r['wall']:.1f} s wall, RSS growth "
+          f"{r['rss_growth'] * 100:+.2f} %, drift {r['drift']}")
