@@ -9,11 +9,14 @@ There is no ros2 launch with the PyPI wheels, so this is a small launcher of its
 - ``--namespace NS`` puts the whole twin, its ``/clock`` included, under ``/NS``
   (``-r __ns:=/NS -r /clock:=/NS/clock``): twins side by side do not hear each other;
 - prefixes every line a node prints with ``[node]``;
-- supervises the nodes: a block that dies (any exit but 0 and 2, e.g. kill -9) is started
-  again after a back-off of 0.5, 1, 2, ... s, at most ``--max-restarts`` times per node (then
-  the launcher gives up); the restarted block continues from its checkpoint in the run
-  directory (``<run dir>/checkpoints``, see :mod:`copd_twin.nodes.checkpoint`) while the
-  coordinator holds the clock (lockstep) and the twin re-sends what it needs;
+- supervises the nodes: a block or the recorder that dies (any exit but 0 and 2, e.g.
+  kill -9) is started again after a back-off of 0.5, 1, 2, ... s, at most ``--max-restarts``
+  times per node (then the launcher gives up); the restarted block continues from its
+  checkpoint in the run directory (``<run dir>/checkpoints``, see
+  :mod:`copd_twin.nodes.checkpoint`) while the coordinator holds the clock (lockstep) and the
+  twin re-sends what it needs; the recorder continues in a new segment ``FILE.N.mcap``
+  (docs/reliability.md);
+- ``--nodes a,b`` starts only part of the twin (the rest on another host);
 - stops all nodes (SIGINT, then SIGTERM, then SIGKILL) on Ctrl-C / SIGTERM, when the run ends
   or when a node dies for good, and returns non-zero when a node failed.
 
