@@ -5,7 +5,8 @@
 Subscribes to ``NS/observer/<signal>``, ``NS/alerts`` and ``NS/diagnostics``; writes
 ``{"observations": [...], "alerts": [...], "diagnostics": {name: {key: value}}}`` when the
 twin's coordinator reports done (``--until-done``, plus 2 s), on SIGINT/SIGTERM or after
-MAX_WALL_S. With ``--record BAG`` it also records the measurement topics ``NS/measured/*``
+MAX_WALL_S. Prints ``matched`` once an observer's publishers are matched on every observer topic.
+With ``--record BAG`` it also records the measurement topics ``NS/measured/*``
 into a rosbag2 MCAP folder (rosbags). Prints ``ready`` once its subscriptions exist.
 """
 import json
@@ -55,15 +56,19 @@ def main():
     writer = None
     if "--record" in sys.argv:
         writer = record_measurements(node, sys.argv[sys.argv.index("--record") + 1])
-    for s in observed_signals():
-        node.create_subscription(Observation, observation_topic(s), on_obs, ros.QOS_OBSERVATION)
+    obs_subs = [node.create_subscription(Observation, observation_topic(s), on_obs,
+                                         ros.QOS_OBSERVATION) for s in observed_signals()]
     node.create_subscription(Alert, "alerts", on_alert, ros.QOS_ALERTS)
     node.create_subscription(DiagnosticArray, "diagnostics", on_diag, ros.QOS_DIAGNOSTICS)
     node.create_subscription(KeyValue, CONTROL_TOPIC, on_status, QOS_STATUS_READER)
     print("ready", flush=True)
     t0 = time.monotonic()
+    matched = False
     while not stop and time.monotonic() - t0 < max_wall:
         rclpy.spin_once(node, timeout_sec=0.05)
+        if not matched and all(sub.get_publisher_count() > 0 for sub in obs_subs):
+            matched = True
+            print("matched", flush=True)        # an observer publishes to every topic
         if until_done and done and time.monotonic() - done[0] > 2.0:
             break
     with open(out, "w") as f:

@@ -67,11 +67,11 @@ def procs(venv_python, ros_env):
     ps.close()
 
 
-def wait_ready(p, timeout=30.0):
+def wait_ready(p, timeout=30.0, word="ready"):
     t0 = time.monotonic()
     while time.monotonic() - t0 < timeout:
         line = p.stdout.readline()
-        if "ready" in line:
+        if word in line:
             return
         if p.poll() is not None:
             break
@@ -105,6 +105,7 @@ def test_replay_wfdb_into_running_twin(procs, tmp_path):
     wait_ready(listener)
     observer = procs.start("-m", "copd_twin.nodes.observer_node", *ns_args(ns),
                            "-p", "exit_with_twin:=true", name="observer")
+    wait_ready(listener, word="matched")
     twin = procs.start("-m", "copd_twin.launch", "--duration", "110", "--mode", "realtime",
                        "--rate", "8", "--namespace", ns, "--no-viz", name="twin")
     replay = procs.start("-m", "copd_twin.nodes.replay_node", str(SHORT), "--namespace", ns,
@@ -191,6 +192,7 @@ def test_bad_live_input_is_counted_and_good_input_delivered(procs, tmp_path):
     wait_ready(listener)
     observer = procs.start("-m", "copd_twin.nodes.observer_node", *ns_args(ns),
                            name="observer")
+    wait_ready(listener, word="matched")        # observations cannot be lost to discovery
     pub = procs.start("-c", PUBLISHER, ns, name="publisher")
     assert procs.wait(pub, 60) == 0, pub.output[-3000:]
     time.sleep(2.5)                              # two diagnostics periods
@@ -297,6 +299,7 @@ def run_session(procs, tmp_path, name, source, replay_args, record=None):
     observer = procs.start("-m", "copd_twin.nodes.observer_node", *ns_args(ns), "-p",
                            "exit_with_twin:=true", "-p", f"config:={cfg}",
                            name=f"{name} observer")
+    wait_ready(listener, word="matched")
     replay = procs.start("-m", "copd_twin.nodes.replay_node", str(source), "--namespace", ns,
                          "--clock", "sim", "--wait", "90", *replay_args, name=f"{name} replay")
     clock, nodes = start_twin(procs, ns, 90, extra=("observer",), mode="realtime", rate=8.0)

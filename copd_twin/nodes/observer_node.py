@@ -80,8 +80,9 @@ class ObserverNode(TwinNode):
         period = float(self.config["observer"].get("diagnostics_period", 1.0))
         self.wall_timer(period, self.publish_stream_diagnostics)
         self.wall_timer(tick, self.on_tick)
-        self.flush_timer = self.wall_timer(FLUSH_PERIOD, self.on_flush)
-        self.flush_timer.cancel()         # runs only while measurements wait for the twin
+        # always running (a cancelled timer is not reliably reset under rclpy's EventsExecutor);
+        # idle it costs one early return per period
+        self.wall_timer(FLUSH_PERIOD, self.on_flush)
         self.follow_coordinator()
         self.publish_status()
         self.get_logger().info(f"observing {len(DEVICES)} measurement topics under "
@@ -96,8 +97,6 @@ class ObserverNode(TwinNode):
     @guarded
     def on_measurement(self, device: str, msg) -> None:
         self._publish(*self.observer.on_reading(ros.msg_to_reading(device, msg), self.now()))
-        if self.observer.pending and self.flush_timer.is_canceled():
-            self.flush_timer.reset()
 
     @guarded
     def on_monitor(self, msg: SignalWindow) -> None:
@@ -124,8 +123,6 @@ class ObserverNode(TwinNode):
         """Measurements that waited observer.max_wait for the twin: compared as HELD."""
         if self.observer.pending:
             self._publish(self.observer.flush(), [])
-        if not self.observer.pending:
-            self.flush_timer.cancel()
 
     def _publish(self, obs: list, alerts: list) -> None:
         for o in obs:
