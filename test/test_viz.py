@@ -105,17 +105,20 @@ def test_streamed_spirometry_results_match_the_analysis(spirometry_trace):
     tr = spirometry_trace
     ref = spirometry(tr)
     fv = FlowVolume()
-    events, forced = [], 0
+    events, forced, last = [], 0, None
     for k in range(tr.t.size // N):
         sl = slice(k * N, (k + 1) * N)
         tidal, strip, ev = fv.update(tr.t[k * N], DT, tr["actuator.spirometry_phase"][sl],
                                      tr["process.V_A"][sl], tr["process.airflow"][sl], 10)
         events += ev
         forced += strip is not None
-        for pts in (tidal, strip):
-            if pts is not None:
-                assert pts.shape[1] == 2
-                np.testing.assert_allclose(-pts[:, 0], tr["process.V_A"][sl][::10])
+        pts = tidal if tidal is not None else strip
+        assert pts.shape[1] == 2
+        np.testing.assert_allclose(-pts[-100:, 0], tr["process.V_A"][sl][::10])
+        np.testing.assert_allclose(pts[-100:, 1], tr["process.airflow"][sl][::10])
+        if last is not None:                   # each window's strip starts where the last ended
+            np.testing.assert_array_equal(pts[0], last)
+        last = pts[-1]
     assert forced > 0
     texts = [e[2] for e in events]
     assert any("deep inspiration -> forced expiration" in x for x in texts)

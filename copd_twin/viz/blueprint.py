@@ -65,8 +65,10 @@ def _plot(name: str, contents, seconds):
 
 
 def build_blueprint(live: bool = True, wave_window: float = WAVE_WINDOW,
-                    trend_window: float = TREND_WINDOW) -> rrb.Blueprint:
-    """All views of the twin (see the module docstring)."""
+                    trend_window: float = TREND_WINDOW,
+                    active_tab: str | None = None) -> rrb.Blueprint:
+    """All views of the twin (see the module docstring); ``active_tab``: the tab shown first
+    (its name, e.g. "Spirometry"; default Overview)."""
     wave = wave_window
     trend = trend_window if live else None
 
@@ -180,10 +182,14 @@ def build_blueprint(live: bool = True, wave_window: float = WAVE_WINDOW,
         tr("Observer: measured, predicted, residual", "measured/observer/**"),
         tr("Every measurement stream", "measured/**"),
         grid_columns=2, name="Measured")
-    tabs = rrb.Tabs(overview, breathing, circulation, blood, spirometry, blocks, measured,
-                    rrb.Horizontal(graph(), events(), name="Control loop and events"),
-                    rrb.TextDocumentView(name="Glossary", origin="glossary"),
-                    name="copd_twin")
+    parts = [overview, breathing, circulation, blood, spirometry, blocks, measured,
+             rrb.Horizontal(graph(), events(), name="Control loop and events"),
+             rrb.TextDocumentView(name="Glossary", origin="glossary")]
+    names = [p.name for p in parts]
+    if active_tab is not None and active_tab not in names:
+        raise ValueError(f"no tab {active_tab!r} (tabs: {', '.join(names)})")
+    tabs = rrb.Tabs(*parts, name="copd_twin",
+                    active_tab=names.index(active_tab) if active_tab else None)
     return rrb.Blueprint(tabs, rrb.BlueprintPanel(state="collapsed"),
                          rrb.SelectionPanel(state="collapsed"),
                          rrb.TimePanel(state="collapsed" if live else "expanded"),

@@ -102,6 +102,7 @@ class FlowVolume:
         self.v_boost_max = -np.inf
         self.reported = False
         self.events = []
+        self.last = None                # (t_end, last point) of the previous window
 
     def update(self, t0: float, dt: float, phase, v, q, stride: int = 1):
         """Feed one window; return ``(tidal points | None, forced points | None, events)``,
@@ -122,6 +123,9 @@ class FlowVolume:
                     self.phase = float(phase[b])
                 start = b
         points = np.column_stack((-v[::stride], q[::stride]))
+        if self.last is not None and abs(self.last[0] - t0) < 0.5 * dt:
+            points = np.vstack((self.last[1], points))      # join the previous window's strip
+        self.last = (t0 + v.size * dt, points[-1:])
         return (None, points, self.events) if manoeuvre else (points, None, self.events)
 
     def _segment(self, t0, dt, ph, v, q, a, b, stride):

@@ -176,15 +176,18 @@ class TwinLogger:
         gray = [(128, 128, 128)]
         rr.log(f"{FLOW_VOLUME}/axes",
                rr.LineStrips2D([[[-8.0, 0.0], [0.0, 0.0]], [[-8.0, -8.0], [-8.0, 6.0]]],
-                               colors=gray, radii=0.01,
-                               labels=["lung volume V_A [L]", "airflow [L/s], expiration up"]),
-               static=True, recording=rec)
+                               colors=gray, radii=0.01), static=True, recording=rec)
         ticks = [(-float(v), 0.0) for v in range(0, 9)] + [(-8.0, float(y))
                                                           for y in range(-8, 7, 2) if y]
         rr.log(f"{FLOW_VOLUME}/axes/ticks",
                rr.Points2D(ticks, radii=0.03, colors=gray,
                            labels=[f"{-x:g} L" for x, _ in ticks[:9]] +
                                   [f"{-y:+g} L/s" for _, y in ticks[9:]]),
+               static=True, recording=rec)
+        rr.log(f"{FLOW_VOLUME}/axes/titles",
+               rr.Points2D([(-0.9, 1.3), (-6.6, -8.6)], radii=0.001, colors=gray,
+                           labels=["lung volume V_A [L]: TLC left, RV right",
+                                   "airflow [L/s], expiration up"]),
                static=True, recording=rec)
         rr.log(f"{FLOW_VOLUME}/tidal", rr.LineStrips2D.from_fields(colors=[(38, 139, 210)],
                                                                    radii=0.015),
