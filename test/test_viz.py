@@ -199,12 +199,15 @@ def test_window_gaps_and_unknown_series_are_reported(tmp_path):
     x = np.ones((2, N))
     log.log_window("controller", 0.0, DT, ("A", "new_state"), x, index=0, units=["1", "s"])
     log.log_window("controller", 2.0, DT, ("A", "new_state"), x, index=2, units=["1", "s"])
+    log.log_window("controller", 2.0, DT, ("A", "new_state"), x, index=2, units=["1", "s"])
+    assert log.duplicates == 1                              # a re-sent window: dropped
     log.log_diagnostics(2.0, [("/process", 0, "ok"), ("/process", 0, "ok")])
     log.close()
     rr.disconnect(recording=rec)
     data, static = read_rrd(path)
     assert static["/controller/other/new_state"]["SeriesLines:names"] == ["new_state [s]"]
-    assert data["/events/twin"][0] == 1                     # window 1 missing
+    assert data["/events/twin"][0] == 2                     # window 1 missing, 2 again
+    assert data["/controller/other/A"][0] == 2 * 50
     assert data["/events/diagnostics"][0] == 1              # logged once
 
 

@@ -178,7 +178,8 @@ class VizNode(TwinNode):
                                         f"{info.get('mode', '?')}")
 
     def diagnostic_values(self) -> dict:
-        return {"messages": self.received, "windows_logged": self.log.windows}
+        return {"messages": self.received, "windows_logged": self.log.windows,
+                "repeated_windows_dropped": self.log.duplicates}
 
     # --- the end of the run (as the recorder: wait for the last windows) ------------------
     def on_done(self, info: dict) -> None:

@@ -149,6 +149,8 @@ class TwinLogger:
         self.alerts = Alerts()
         self._last_breath = None
         self.windows = 0
+        self.duplicates = 0            # repeated windows dropped
+        self._repeating = set()        # sources in a run of repeated windows
         self._static_sent = False
         self._diagnostics = {}         # status name -> (level, message) last logged
         self._states = {}              # node -> handshake state last logged
@@ -223,7 +225,8 @@ class TwinLogger:
         n = data.shape[1]
         if n == 0:
             return
-        self._check_index(source, t0, index)
+        if not self._check_index(source, t0, index):
+            return
         k0 = int(round(t0 / dt))
         for tier, buf in self._source_buffers(source, names, units):
             stride = self._stride(tier, dt)
@@ -284,15 +287,25 @@ class TwinLogger:
                 plan.append((e, [j]))
         return plan
 
-    def _check_index(self, source, t0, index):
+    def _check_index(self, source, t0, index) -> bool:
+        """False for a window already logged (a block re-sends windows after a restart);
+        gaps go to the event log."""
         if index is None:
-            return
+            return True
         last = self._last_index.get(source)
-        if last is not None and index != last + 1:
-            what = (f"windows {last + 1}-{index - 1} missing" if index > last + 1
-                    else f"window {index} after {last} (restart or reordering)")
-            self.log_event(t0, "twin", f"{source}: {what}", "WARN")
+        if last is not None and index <= last:
+            self.duplicates += 1
+            if source not in self._repeating:
+                self._repeating.add(source)
+                self.log_event(t0, "twin", f"{source}: window {index} again (after {last}): "
+                                           f"repeated windows are not logged twice")
+            return False
+        self._repeating.discard(source)
+        if last is not None and index > last + 1:
+            self.log_event(t0, "twin", f"{source}: windows {last + 1}-{index - 1} missing",
+                           "WARN")
         self._last_index[source] = index
+        return True
 
     # --- derived values --------------------------------------------------------------------
     def _derive(self, source, t0, dt, names, data, k0):
