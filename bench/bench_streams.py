@@ -71,7 +71,7 @@ def stop(p):
             p.wait()
 
 
-def measure(seconds: float, hz: float, ns: str) -> dict:
+def measure(seconds: float, hz: float, ns: str, twin: bool = True) -> dict:
     import rclpy
     from rclpy.node import Node
     from rosgraph_msgs.msg import Clock
@@ -100,10 +100,11 @@ def measure(seconds: float, hz: float, ns: str) -> dict:
     ex = make_executor()
     ex.add_node(node)
     t0 = time.monotonic()
-    while (sim[0] is None or sim[0] < 3.0 or pub.get_subscription_count() == 0):
+    while ((twin and (sim[0] is None or sim[0] < 3.0)) or pub.get_subscription_count() == 0):
         ex.spin_once(timeout_sec=0.01)
         if time.monotonic() - t0 > 120:
             raise RuntimeError("the twin did not start within 120 s")
+    wall0 = time.monotonic()
     n = int(seconds * hz)
     period = 1.0 / hz
     next_t = time.perf_counter()
@@ -112,7 +113,7 @@ def measure(seconds: float, hz: float, ns: str) -> dict:
         while time.perf_counter() < next_t:
             ex.spin_once(timeout_sec=max(0.0, min(0.002, next_t - time.perf_counter())))
         msg = PulseOximetry(spo2=96.0 - (i % 5) * 0.1, pulse_rate=math.nan)
-        msg.header.stamp = ros.to_time(sim[0])
+        msg.header.stamp = ros.to_time(sim[0] if twin else time.monotonic() - wall0 + 1.0)
         key = (msg.header.stamp.sec, msg.header.stamp.nanosec)
         if key == last_key:       # the clock did not move: the observer would see a duplicate
             next_t += period
@@ -139,6 +140,8 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--seconds", type=float, default=20.0, help="measurement publishing time")
     p.add_argument("--hz", type=float, default=20.0, help="measurements per second")
+    p.add_argument("--no-twin", action="store_true",
+                   help="the observer alone (no twin): the messaging part of the latency")
     p.add_argument("--json", action="store_true")
     args = p.parse_args(argv)
 
@@ -151,24 +154,30 @@ def main(argv=None) -> int:
     os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
     duration = args.seconds + 40.0
     procs = [start(["-m", "copd_twin.nodes.observer_node", "--ros-args", "-r", f"__ns:=/{ns}",
-                    "-r", f"/clock:=/{ns}/clock"], env),
-             start(["-m", "copd_twin.launch", "--mode", "realtime", "--duration", str(duration),
-                    "--namespace", ns, "--no-viz"], env)]
+                    "-r", f"/clock:=/{ns}/clock"], env)]
+    if not args.no_twin:
+        procs.append(start(["-m", "copd_twin.launch", "--mode", "realtime", "--duration",
+                            str(duration), "--namespace", ns, "--no-viz"], env))
+    load = os.getloadavg()[0]
     try:
-        res = measure(args.seconds, args.hz, ns)
+        res = measure(args.seconds, args.hz, ns, twin=not args.no_twin)
     finally:
         for pr in reversed(procs):
             stop(pr)
     res.update(free)
     res["limit_p99_ms"] = LIMIT_P99_MS
+    res["load_average_1min"] = round((load + os.getloadavg()[0]) / 2, 2)
+    res["twin"] = not args.no_twin
     ok = res["lost"] == 0 and res["p99_ms"] < LIMIT_P99_MS
     res["ok"] = ok
     if args.json:
         print(json.dumps(res))
     else:
-        print(f"measurement -> residual latency, twin realtime x1, {args.hz:g} Hz for "
+        print(f"measurement -> residual latency, "
+              f"{'twin realtime x1' if res['twin'] else 'observer alone'}, {args.hz:g} Hz for "
               f"{args.seconds:g} s: {res['received']}/{res['published']} received "
-              f"({res['held']} HELD)")
+              f"({res['held']} HELD), load average {res['load_average_1min']:.1f} "
+              f"on {os.cpu_count()} cores")
         print(f"  p50 {res['p50_ms']:.2f} ms   p90 {res['p90_ms']:.2f} ms   "
               f"p99 {res['p99_ms']:.2f} ms   max {res['max_ms']:.2f} ms   "
               f"(limit p99 < {LIMIT_P99_MS:g} ms: {'ok' if ok else 'FAIL'})")

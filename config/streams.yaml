@@ -44,10 +44,11 @@ observer:
   publish_predictions: true   # one PREDICTION Observation per signal and twin window
   p_pa_mean_window: 5.0       # s averaged for the predicted mean P_pa
   horizon: 60.0               # s of twin monitor samples kept at full rate (older: window means)
-  max_wait: 0.02              # wall s a measurement waits for the twin to reach its time,
-                              # then it is compared with the twin's latest sample (HELD):
-                              # bounds the residual's latency; a larger value makes every
-                              # residual exact (e.g. 2.0 to replay a session reproducibly)
+  max_wait: 0.0               # wall s a measurement may wait for the twin to reach its time
+                              # before it is compared with the twin's latest sample (HELD).
+                              # 0: never wait (lowest latency: in realtime mode the process's
+                              # window k arrives ~0.1 s after t_k on a loaded 2-core machine);
+                              # e.g. 2.0: every residual exact, a session replays identically
   diagnostics_period: 1.0     # s (wall clock) between /diagnostics publications
 
 drive:

@@ -184,8 +184,19 @@ def dict_rule(name, signal, limit, **kw):
     return Rule(name, signal, limit, below=False, **kw)
 
 
-def test_held_when_the_measurement_is_ahead_of_the_twin():
+def test_held_at_once_by_default():
     observer = Observer()
+    feed_window(observer, ClosedLoop())               # twin at [0, 1) s
+    obs, _ = observer.on_reading(Reading(3.5, "pulse_oximetry", {"spo2": 96.0,
+                                                                 "pulse_rate": math.nan}))
+    (o,) = obs                                        # max_wait 0: no waiting
+    assert o.status == HELD and o.t_pred == pytest.approx(0.999) and observer.pending == []
+
+
+def test_waiting_for_the_twin_then_held_or_measured():
+    cfg = load_config()
+    cfg["observer"] = dict(cfg["observer"], max_wait=0.1)
+    observer = Observer(cfg)
     loop = ClosedLoop()
     feed_window(observer, loop)                       # twin at [0, 1) s
     obs, _ = observer.on_reading(Reading(3.5, "pulse_oximetry", {"spo2": 96.0,

@@ -9,10 +9,11 @@ values are compared, alerted on and counted as fresh.
 
 Matching: a measurement at time t is compared with the twin's sample at t. When the twin has
 not computed t yet (in realtime mode the process computes window k once the clock reaches t_k,
-so a measurement just after t_k can arrive first), the comparison waits for that window, at
-most ``observer.max_wait`` wall seconds; then it is made with the twin's latest sample and
-marked HELD. Alerts on the measured value never wait. With the twin keeping pace, every
-residual is exact and a recorded session replays to the same observations.
+so a measurement just after t_k can arrive first), the comparison can wait for that window, at
+most ``observer.max_wait`` wall seconds (default 0: no wait); then it is made with the twin's
+latest sample and marked HELD. Alerts on the measured value never wait. With a max_wait longer
+than the twin's delay, every residual is exact and a recorded session replays to the same
+observations.
 """
 
 from __future__ import annotations
@@ -55,7 +56,7 @@ class Observer:
                                        p_pa_mean_window=float(obs.get("p_pa_mean_window", 5.0)))
         self.alerts = AlertEngine(self.config.get("rules", []), self.config.get("streams"))
         self.publish_predictions = bool(obs.get("publish_predictions", True))
-        self.max_wait = float(obs.get("max_wait", 0.02))
+        self.max_wait = float(obs.get("max_wait", 0.0))
         self.last_valid = {}          # signal -> time of its last valid sample
         self.pending = []             # (signal, t, value, source, wall time of arrival)
 
