@@ -87,7 +87,7 @@ def readings_from_columns(columns: list, validator: Validator, source: str = "")
     the reader could parse). Scalars of one row and one device make one reading; consecutive,
     evenly spaced waveform samples of one column make readings of up to WAVEFORM_BATCH s.
     """
-    rows = {}          # (row, device) -> Reading
+    rows = {}          # (first row, device, waveform field or "") -> Reading
     for col in columns:
         checked = validator.check(col.signal, col.t[col.usable], col.values[col.usable],
                                   unit=col.unit, zero_missing=col.zero_missing)
