@@ -146,3 +146,15 @@ def test_launch_options_are_checked():
 
 if __name__ == "__main__":
     sys.exit(pytest.main([__file__, "-q"]))
+
+
+def test_a_taken_default_port_falls_back_to_a_free_one():
+    from copd_twin.viz import cli
+    from copd_twin.viz.server import port_open
+    with socket.socket() as s:
+        if port_open(cli.GRPC_PORT):
+            pytest.skip("the default port is in use already")
+        s.bind(("127.0.0.1", cli.GRPC_PORT))
+        s.listen()
+        assert cli._ports(None, 12345) == (0, 12345)         # default taken: any free one
+        assert cli._ports(cli.GRPC_PORT, None)[0] == cli.GRPC_PORT   # asked for: kept

@@ -34,11 +34,12 @@ def add_viz_arguments(parser: argparse.ArgumentParser) -> None:
                         "rerun+http://127.0.0.1:9876/proxy) instead of serving one")
     g.add_argument("--no-viewer", action="store_true",
                    help="do not serve the web viewer (with --rerun-save: only the file)")
-    g.add_argument("--rerun-port", type=int, default=GRPC_PORT, metavar="PORT",
-                   help=f"gRPC port of the served viewer, on 127.0.0.1 (default {GRPC_PORT}; "
-                        f"0: any free port)")
-    g.add_argument("--rerun-web-port", type=int, default=WEB_PORT, metavar="PORT",
-                   help=f"web viewer port, on 127.0.0.1 (default {WEB_PORT}; 0: any free)")
+    g.add_argument("--rerun-port", type=int, default=None, metavar="PORT",
+                   help=f"gRPC port of the served viewer, on 127.0.0.1 (default {GRPC_PORT}, "
+                        f"or any free port if it is taken; 0: any free port)")
+    g.add_argument("--rerun-web-port", type=int, default=None, metavar="PORT",
+                   help=f"web viewer port, on 127.0.0.1 (default {WEB_PORT}, or any free "
+                        f"port if it is taken; 0: any free port)")
     g.add_argument("--viz-rate", type=float, default=None, metavar="HZ",
                    help="display rate of waveforms (default 50; 0: every sample)")
 
@@ -60,10 +61,19 @@ def check_viz_options(args) -> None:
         raise ValueError("--no-viewer without --rerun-save or --rerun-connect: nothing to "
                          "show (use --no-viz)")
     for opt in ("rerun_port", "rerun_web_port"):
-        if not 0 <= getattr(args, opt) <= 65535:
-            raise ValueError(f"--{opt.replace('_', '-')} {getattr(args, opt)}: not a port")
+        port = getattr(args, opt)
+        if port is not None and not 0 <= port <= 65535:
+            raise ValueError(f"--{opt.replace('_', '-')} {port}: not a port")
     if args.viz_rate is not None and not args.viz_rate >= 0:
         raise ValueError(f"--viz-rate {args.viz_rate:g}: must be >= 0")
+
+
+def _ports(grpc, web) -> tuple:
+    """The ports to serve on: as given; a default one (None) that is taken becomes any free
+    port (0), so that twins side by side each get a viewer."""
+    from .server import port_open
+    return tuple((0 if port_open(default) else default) if port is None else port
+                 for port, default in ((grpc, GRPC_PORT), (web, WEB_PORT)))
 
 
 class Viewer:
@@ -84,8 +94,8 @@ class Viewer:
         if not self.serves:
             return
         from .server import ViewerServer
-        self.server = ViewerServer(self.args.rerun_port, self.args.rerun_web_port,
-                                   nice=VIEWER_NICE).start()
+        ports = _ports(self.args.rerun_port, self.args.rerun_web_port)
+        self.server = ViewerServer(*ports, nice=VIEWER_NICE).start()
         print(f"copd-twin: live view at {self.server.web_url}", file=out, flush=True)
 
     def node_parameters(self) -> dict:
@@ -147,10 +157,12 @@ def add_view_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--serve", action="store_true", help="with --save: serve the viewer too")
     p.add_argument("--namespace", default=None, metavar="NS",
                    help=".mcap: namespace of the twin in the bag (default: detected)")
-    p.add_argument("--rerun-port", type=int, default=GRPC_PORT, metavar="PORT",
-                   help=f"gRPC port on 127.0.0.1 (default {GRPC_PORT}; 0: any free)")
-    p.add_argument("--rerun-web-port", type=int, default=WEB_PORT, metavar="PORT",
-                   help=f"web viewer port on 127.0.0.1 (default {WEB_PORT}; 0: any free)")
+    p.add_argument("--rerun-port", type=int, default=None, metavar="PORT",
+                   help=f"gRPC port on 127.0.0.1 (default {GRPC_PORT}, or any free port if "
+                        f"it is taken; 0: any free)")
+    p.add_argument("--rerun-web-port", type=int, default=None, metavar="PORT",
+                   help=f"web viewer port on 127.0.0.1 (default {WEB_PORT}, or any free port "
+                        f"if it is taken; 0: any free)")
     p.add_argument("--viz-rate", type=float, default=None, metavar="HZ",
                    help=".mcap: display rate of waveforms (default 50; 0: every sample)")
     p.set_defaults(func=cmd_view)
@@ -176,8 +188,9 @@ def cmd_view(args, out=sys.stdout) -> int:
     if args.save and (not args.save.endswith(".rrd") or Path(args.save).exists()):
         raise ValueError(f"--save {args.save}: a new .rrd file name is required")
     from .server import ViewerServer
+    ports = _ports(args.rerun_port, args.rerun_web_port)
     if suffix == ".rrd":
-        with ViewerServer(args.rerun_port, args.rerun_web_port, files=[path]) as server:
+        with ViewerServer(*ports, files=[path]) as server:
             _serve_until_interrupted(server, out)
         return 0
     import rerun as rr
@@ -185,7 +198,7 @@ def cmd_view(args, out=sys.stdout) -> int:
     from .replay import open_recording, replay_mcap
     server = None
     if not args.save or args.serve:
-        server = ViewerServer(args.rerun_port, args.rerun_web_port).start()
+        server = ViewerServer(*ports).start()
     try:
         rec = open_recording(connect=server.grpc_url if server else None, save=args.save)
         kw = {} if args.viz_rate is None else {"rate_hz": args.viz_rate}
