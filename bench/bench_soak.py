@@ -71,7 +71,8 @@ def soak(hours: float, use_tracemalloc: bool = True, log=print, period: float = 
         rows.append(row)
         if base is None:
             base = row
-        log(f"{'hour' if period == 3600.0 else 'block'} {h + 1:3d}: wall {row['wall']:7.1f} s, RSS {row['rss'] / 2**20:7.1f} MiB, "
+        log(f"{'hour' if period == 3600.0 else 'block'} {h + 1:3d}: wall {row['wall']:7.1f} s, "
+            f"RSS {row['rss'] / 2**20:7.1f} MiB, "
             f"traced {row['traced'] / 2**10:8.1f} KiB, " + ", ".join(
                 f"{f} {v:.4g}" for (_, f), v in zip(TRACKED, row["means"])))
     last = rows[-1]

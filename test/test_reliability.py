@@ -328,7 +328,8 @@ def test_twin_split_across_two_hosts_equals_in_process(ros_env, tmp_path, two_ho
 def test_short_soak_no_nan_no_memory_growth_steady(venv_python, ros_env):
     code = ('import sys; sys.path.insert(0, "bench"); import bench_soak, json; '
             'r = bench_soak.soak(0.5, log=lambda s: None, period=300.0); '
-            'print(json.dumps({k: r[k] for k in ("ok", "nonfinite", "rss_growth", "drift", "wall")}))')
+            'print(json.dumps({k: r[k] for k in '
+            '("ok", "nonfinite", "rss_growth", "drift", "wall")}))')
     res = subprocess.run([venv_python, '-c', code], env=ros_env, cwd=REPO_ROOT,
                          capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL)
     assert res.returncode == 0, res.stderr
@@ -336,3 +337,55 @@ def test_short_soak_no_nan_no_memory_growth_steady(venv_python, ros_env):
     assert r['ok'] and r['nonfinite'] == 0 and r['rss_growth'] <= 0.05, r
     print(f"30 min sim soak (6 blocks of 5 min): {r['wall']:.1f} s wall, RSS growth "
           f"{r['rss_growth'] * 100:+.2f} %, drift {r['drift']}")
+
+
+def test_sigstopped_block_in_lockstep_holds_the_clock(ros_env):
+    """Lockstep: a stopped block is reported missing (clock held: lockstep waits for every
+    block by construction), reported back after SIGCONT, and the run completes."""
+    proc = start(ros_env, '--duration', '150', '--mode', 'lockstep')
+    lines = []
+    try:
+        lines += wait_for_line(proc, r'running \d+ windows', 60)
+        time.sleep(1.0)
+        victim = node_pid(proc.pid, 'process')
+        os.kill(victim, signal.SIGSTOP)
+        try:
+            lines += wait_for_line(proc, r'\[clock\] .*process missing.*the clock is held', 10)
+        finally:
+            os.kill(victim, signal.SIGCONT)
+        lines += wait_for_line(proc, r'\[clock\] .*process is back', 10)
+    finally:
+        out = finish(proc, lines)
+    assert proc.returncode == 0 and 'done: 150 s sim' in out, out
+
+
+RESTORE = textwrap.dedent('''
+    import sys, numpy as np, rclpy
+    from copd_twin.model.process import Process
+    from copd_twin.nodes import checkpoint
+    from copd_twin.nodes.block_node import BlockNode
+    d = sys.argv[1]
+    rclpy.init(args=["x", "--ros-args", "-p", f"checkpoint_dir:={d}"])
+    node = BlockNode(Process)
+    assert node.restored is None and node.k == 0
+    state = {k: v + 1.0 for k, v in node.state_arrays.items()}
+    runtime = {n: node.runtime_value(n) for n in checkpoint_runtime}
+    runtime["lungs.E_T"] = 3.5                 # as if the fit node had retuned it
+    out = node.block.initial_output(node.state_arrays)
+    checkpoint.save(d, checkpoint.Checkpoint("process", 7, 8, node.window_ns, state, out,
+                                             np.zeros((24, node.n)), runtime))
+    node.destroy_node()
+    again = BlockNode(Process)
+    assert again.k == 7 and again.restored.out_index == 8
+    assert all(np.array_equal(again.state_arrays[k], v) for k, v in state.items())
+    assert again.block.params.lungs.E_T == 3.5, again.block.params.lungs.E_T
+    print("ok")
+''').replace('checkpoint_runtime', '__import__("copd_twin.fit.retune").fit.retune.RUNTIME')
+
+
+def test_checkpoint_restores_state_window_and_runtime_parameters(ros_env, venv_python,
+                                                                  tmp_path):
+    res = subprocess.run([venv_python, '-c', RESTORE, str(tmp_path)], env=ros_env, cwd='/',
+                         capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL)
+    assert res.returncode == 0 and 'ok' in res.stdout, res.stdout + res.stderr
+    assert not list(tmp_path.glob('*.tmp'))     # written via tmp + os.replace

@@ -124,6 +124,10 @@ class BlockNode(TwinNode):
             self.state_arrays = {k: cp.state[k].astype(np.asarray(v).dtype, copy=False)
                                  .reshape(np.shape(v)) for k, v in self.state_arrays.items()}
             self.k = cp.next_window
+            changed = {k: v for k, v in cp.runtime.items() if v != self.runtime_value(k)}
+            if changed:                 # runtime changes made before the restart (fit node)
+                self.block = block_cls(validate(self.block.params, changed), self.scenario)
+                self.params = self.block.params
         self.retune_pending = {}         # accepted runtime parameter changes, applied between windows
         self.add_on_set_parameters_callback(self.on_set_parameters)
 
@@ -277,6 +281,10 @@ class BlockNode(TwinNode):
         return u
 
     # --- runtime parameter updates (the fit node) -----------------------------------------
+    def runtime_value(self, name: str) -> float:
+        group, field_ = name.split(".", 1)
+        return float(getattr(getattr(self.block.params, group), field_))
+
     def on_set_parameters(self, parameters) -> SetParametersResult:
         """Validate RUNTIME updates now; apply them before the next window, never mid-window."""
         changes = {p.name: p.value for p in parameters if p.name in RUNTIME}
@@ -324,7 +332,8 @@ class BlockNode(TwinNode):
         if self.checkpoint_dir:         # before publishing: the disk is never behind the twin
             checkpoint.save(self.checkpoint_dir, checkpoint.Checkpoint(
                 self.block.name, self.k, out_index, self.window_ns, self.state_arrays, y,
-                monitors if self.mon_pub is not None else None))
+                monitors if self.mon_pub is not None else None,
+                {name: self.runtime_value(name) for name in RUNTIME}))
         self.send(out_index, self.encode(self.out_type, out_index, y),
                   self.encode_monitors(k, monitors) if self.mon_pub is not None else None)
 

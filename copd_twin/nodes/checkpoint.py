@@ -15,6 +15,8 @@ Format (``numpy.savez``, no pickles)::
     s.<name>      the block's state arrays (``block.initial_state()`` keys)
     y.<field>     the last output message's fields (window k - 1, or the process's k)
     m             the last monitor window (absent if the block has no monitors)
+    p.<group.name> the block's runtime-tunable parameters (RUNTIME of copd_twin.fit.retune)
+                  as they are now: a restart keeps what the fit node changed at runtime
 
 A restarted node loads it, continues with window k and re-publishes the last output (readers
 drop what they already have: windows are idempotent by index).
@@ -40,6 +42,7 @@ class Checkpoint:
     state: dict
     output: dict
     monitors: np.ndarray | None = None
+    runtime: dict = field(default_factory=dict)
     path: Path | None = field(default=None, compare=False)
 
 
@@ -58,6 +61,7 @@ def save(directory, cp: Checkpoint) -> Path:
     arrays.update({f"y.{k}": np.asarray(v) for k, v in cp.output.items()})
     if cp.monitors is not None:
         arrays["m"] = np.asarray(cp.monitors)
+    arrays.update({f"p.{k}": np.float64(v) for k, v in cp.runtime.items()})
     with open(tmp, "wb") as f:
         np.savez(f, **arrays)
     os.replace(tmp, path)
@@ -79,4 +83,5 @@ def load(directory, block: str):
         state = {k_[2:]: z[k_].copy() for k_ in z.files if k_.startswith("s.")}
         output = {k_[2:]: z[k_].copy() for k_ in z.files if k_.startswith("y.")}
         monitors = z["m"].copy() if "m" in z.files else None
-    return Checkpoint(name, k, out_index, wns, state, output, monitors, path)
+        runtime = {k_[2:]: float(z[k_]) for k_ in z.files if k_.startswith("p.")}
+    return Checkpoint(name, k, out_index, wns, state, output, monitors, runtime, path)
