@@ -110,8 +110,8 @@ def measure(seconds: float, hz: float, ns: str, twin: bool = True) -> dict:
     next_t = time.perf_counter()
     last_key = None
     for i in range(n):
-        while time.perf_counter() < next_t:
-            ex.spin_once(timeout_sec=max(0.0, min(0.002, next_t - time.perf_counter())))
+        while time.perf_counter() < next_t:       # sleeps in the executor: no polling
+            ex.spin_once(timeout_sec=max(0.0, next_t - time.perf_counter()))
         msg = PulseOximetry(spo2=96.0 - (i % 5) * 0.1, pulse_rate=math.nan)
         msg.header.stamp = ros.to_time(sim[0] if twin else time.monotonic() - wall0 + 1.0)
         key = (msg.header.stamp.sec, msg.header.stamp.nanosec)

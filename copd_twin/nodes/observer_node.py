@@ -80,9 +80,8 @@ class ObserverNode(TwinNode):
         period = float(self.config["observer"].get("diagnostics_period", 1.0))
         self.wall_timer(period, self.publish_stream_diagnostics)
         self.wall_timer(tick, self.on_tick)
-        # always running (a cancelled timer is not reliably reset under rclpy's EventsExecutor);
-        # idle it costs one early return per period
-        self.wall_timer(FLUSH_PERIOD, self.on_flush)
+        if self.observer.max_wait > 0:    # measurements may wait for the twin: check often
+            self.wall_timer(FLUSH_PERIOD, self.on_flush)
         self.follow_coordinator()
         self.publish_status()
         self.get_logger().info(f"observing {len(DEVICES)} measurement topics under "
