@@ -185,12 +185,12 @@ def load_recording(path: str | Path, mapping: str | Path | Mapping | None = None
         if m is not None and m.columns:
             raise StreamError(f"{path}: a rosbag2 file needs no column mapping")
         readings = [check_reading(validator, r) for r in read_bag(path, validator.counts)]
-        readings = [r for r in readings if r.has_data()]
+    readings = [r for r in readings if r.has_data()]
+    if kind == "bag":                # the same time base as files: from the first reading
         t0 = readings[0].t if readings else 0.0
-        for r in readings:           # the same time base as files: from the first reading
+        for r in readings:
             r.t -= t0
-    return Recording(str(path), kind, [r for r in readings if r.has_data()], validator.counts,
-                     t0)
+    return Recording(str(path), kind, readings, validator.counts, t0)
 
 
 def recording_kind(path: Path) -> str:
