@@ -252,9 +252,16 @@ def test_kill9_of_the_recorder_leaves_a_readable_file_and_recording_goes_on(ros_
         for topic, d in w.items():
             merged[topic].update(d)
     bad = compare_with_in_process(merged, load_params('healthy'), load_scenario(None), n)
-    gap = set(range(k_part, first))
-    wrong = [b for b in bad if not (b.endswith(' missing')
-                                    and int(b.split('[')[1].split(']')[0]) in gap | {first})]
+    # the restarted recorder matches each topic's writer at its own time: a topic's gap runs
+    # from the end of the crashed segment to that topic's first window in the new one
+
+    def allowed(b):
+        if not b.endswith(' missing'):
+            return False
+        topic, k = b.split('[')[0], int(b.split('[')[1].split(']')[0])
+        firsts = seg.get(f'/{topic}')
+        return k_part <= k <= (min(firsts) if firsts else n)
+    wrong = [b for b in bad if not allowed(b)]
     assert not wrong, '\n'.join(wrong[:20])
     print(f'recorder killed at ~{t_kill * rate:g} s sim (realtime x{rate:g}): first segment '
           f'holds windows 0-{k_part - 1}, new segment {first}-{n - 1} '
