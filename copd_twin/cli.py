@@ -147,17 +147,20 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv=None) -> int:
-    parser = build_parser()
-    args = parser.parse_args(argv)
+def run_command(args, prog: str = "copd-twin") -> int:
+    """Run a parsed subcommand: a bad input is one line on stderr and exit 2, never a traceback."""
     try:
         return args.func(args)
     except (ConfigError, ValueError, OSError) as e:
-        print(f"copd-twin: error: {e}", file=sys.stderr)
+        print(f"{prog}: error: {e}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("copd-twin: interrupted", file=sys.stderr)
+        print(f"{prog}: interrupted", file=sys.stderr)
         return 130
+
+
+def main(argv=None) -> int:
+    return run_command(build_parser().parse_args(argv))
 
 
 if __name__ == "__main__":

@@ -221,12 +221,6 @@ def add_fit_parser(subparsers) -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="copd-twin")
     add_fit_parser(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(["fit", *(sys.argv[1:] if argv is None else argv)])
-    try:
-        return args.func(args)
-    except (ConfigError, ValueError, OSError) as e:
-        print(f"copd-twin fit: error: {e}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("copd-twin fit: interrupted", file=sys.stderr)
-        return 130
+    from ..cli import run_command
+    return run_command(parser.parse_args(["fit", *(sys.argv[1:] if argv is None else argv)]),
+                       "copd-twin fit")

@@ -178,18 +178,10 @@ def add_study_parser(subparsers):
 
 def main(argv=None) -> int:
     import argparse
-    from ..model.config import ConfigError
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv[:1] != ["study"]:
         argv = ["study", *argv]
     parser = argparse.ArgumentParser(prog="python -m copd_twin.studies")
     add_study_parser(parser.add_subparsers(dest="command", required=True))
-    args = parser.parse_args(argv)
-    try:
-        return args.func(args)
-    except (ConfigError, ValueError, OSError) as e:
-        print(f"copd-twin study: error: {e}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print("copd-twin study: interrupted", file=sys.stderr)
-        return 130
+    from ..cli import run_command
+    return run_command(parser.parse_args(argv), "copd-twin study")
