@@ -218,8 +218,7 @@ def test_observer_never_raises_on_garbage_windows():
     observer = Observer()
     assert observer.on_window("process", 0.0, 1e-3, ["x"], np.zeros((1, 5))) == ([], [])
     assert observer.on_window("nonsense", 0.0, 1e-3, [], np.zeros(0)) == ([], [])
-    observer.on_reading(Reading(1.0, "heart_rate", {"heart_rate": 70.0}), wall=0.0)
-    (o,) = observer.flush(1.0)
+    (o,), _ = observer.on_reading(Reading(1.0, "heart_rate", {"heart_rate": 70.0}))
     assert o.status == HELD and math.isnan(o.predicted)             # no twin at all
 
 

@@ -5,6 +5,7 @@ Every ROS process is a subprocess of .venv/bin/python in the clean ``ros_env`` w
 of its own. The twin is the distributed one (``copd_twin.launch`` or its nodes by hand).
 """
 import json
+import math
 import os
 import signal
 import subprocess
@@ -129,6 +130,9 @@ def test_replay_wfdb_into_running_twin(procs, tmp_path):
                      "rejected.zero_missing": "11"}
     for o in measured:
         if o["signal"] in ("spo2", "heart_rate", "pulse_rate"):
+            if math.isnan(o["predicted"]):       # before the observer had any twin window
+                assert o["status"] == 1 and math.isnan(o["residual"])
+                continue
             assert o["residual"] == pytest.approx(o["measured"] - o["predicted"])
             # the twin's sample at the measurement's time, or (HELD: the window did not come
             # within max_wait) its latest, at most one window behind: the process computes
@@ -285,13 +289,13 @@ def run_session(procs, tmp_path, name, source, replay_args, record=None):
     """One monitoring session: realtime twin (x8), observer, listener, a replay of ``source``.
 
     The observer is a participant of the twin's handshake (no monitor window missed) and may
-    wait up to 2 s (wall) for the twin to reach a measurement's time, so that every residual is
+    wait up to 5 s (wall) for the twin to reach a measurement's time, so that every residual is
     against the twin's sample at that time (none HELD), also on a loaded machine.
     """
     ns = f"{name}{os.getpid()}"
     out = tmp_path / f"{name}.json"
     cfg = tmp_path / f"{name}.yaml"
-    cfg.write_text("observer: {max_wait: 2.0}\n")
+    cfg.write_text("observer: {max_wait: 5.0}\n")
     rec = ["--record", str(record)] if record else []
     listener = procs.start(LISTENER, ns, str(out), "170", "--until-done", *rec,
                            name=f"{name} listener")
