@@ -165,6 +165,11 @@ def viz_available() -> bool:
 
 
 # --- running the processes --------------------------------------------------------------------
+# The coordinator paces /clock in realtime mode: on a busy machine it goes first (where the
+# launcher may raise priorities, e.g. as root; elsewhere the increment is silently refused).
+NICENESS = {"clock": -10}
+
+
 def _die_with_parent():
     """In the child: get SIGTERM if the launcher dies (Linux), so no node is left behind."""
     try:
@@ -174,6 +179,17 @@ def _die_with_parent():
         pass
 
 
+def _child_setup(niceness: int):
+    def setup():
+        _die_with_parent()
+        if niceness:
+            try:
+                os.nice(niceness)
+            except OSError:
+                pass
+    return setup
+
+
 class Child:
     def __init__(self, name: str, label: str, cmd: list, out_lock: threading.Lock,
                  restarts: int = 0):
@@ -181,7 +197,7 @@ class Child:
         self.proc = subprocess.Popen(
             cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
             env={**os.environ, "PYTHONUNBUFFERED": "1", "COPD_TWIN_RESTARTS": str(restarts)},
-            start_new_session=True, preexec_fn=_die_with_parent)
+            start_new_session=True, preexec_fn=_child_setup(NICENESS.get(name, 0)))
         self.reader = threading.Thread(target=self._pump, args=(out_lock,), daemon=True)
         self.reader.start()
 
