@@ -8,7 +8,8 @@ Starts ``copd-twin launch --mode realtime`` and the observer node in a namespace
 (a private ROS_DOMAIN_ID, discovery on this machine), waits until the twin runs, then publishes
 ``measured/pulse_oximetry`` at ``--hz`` (stamped with the twin's current sim time) and times each
 one until its ``observer/spo2`` Observation arrives (wall clock, same process). The requirement
-is p99 < 50 ms. Prints the percentiles (and one JSON object with ``--json``); exit status 1 if
+is p99 < 50 ms. Meanwhile a probe process measures how late a plain 5 ms sleep wakes up: the
+machine's own scheduling stalls, which no node can beat. Prints the percentiles (and one JSON object with ``--json``); exit status 1 if
 the p99 is over the limit or samples were lost.
 """
 from __future__ import annotations
@@ -27,6 +28,16 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 LIMIT_P99_MS = 50.0
+# Run beside the measurement: how late a plain process wakes from a 5 ms sleep on this machine
+# (scheduling stalls bound any latency percentile from below).
+STALL_PROBE = """
+import sys, time
+out, t_end = [], time.perf_counter() + float(sys.argv[1])
+while time.perf_counter() < t_end:
+    a = time.perf_counter(); time.sleep(0.005); out.append(time.perf_counter() - a - 0.005)
+out.sort()
+print(out[int(0.99 * (len(out) - 1))] * 1e3, out[-1] * 1e3)
+"""
 
 
 def ros_free(n: int = 2000) -> dict:
@@ -71,7 +82,23 @@ def stop(p):
             p.wait()
 
 
-def measure(seconds: float, hz: float, ns: str, twin: bool = True) -> dict:
+def probe_start(seconds: float):
+    return subprocess.Popen([sys.executable, "-c", STALL_PROBE, str(seconds)],
+                            stdout=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL)
+
+
+def probe_result(p) -> tuple:
+    if p is None:
+        return math.nan, math.nan
+    try:
+        out, _ = p.communicate(timeout=30)
+        return tuple(float(x) for x in out.split())
+    except (subprocess.TimeoutExpired, ValueError):
+        p.kill()
+        return math.nan, math.nan
+
+
+def measure(seconds: float, hz: float, ns: str, twin: bool = True, on_start=None) -> dict:
     import rclpy
     from rclpy.node import Node
     from rosgraph_msgs.msg import Clock
@@ -105,6 +132,8 @@ def measure(seconds: float, hz: float, ns: str, twin: bool = True) -> dict:
         if time.monotonic() - t0 > 120:
             raise RuntimeError("the twin did not start within 120 s")
     wall0 = time.monotonic()
+    if on_start:
+        on_start()
     n = int(seconds * hz)
     period = 1.0 / hz
     next_t = time.perf_counter()
@@ -159,11 +188,14 @@ def main(argv=None) -> int:
         procs.append(start(["-m", "copd_twin.launch", "--mode", "realtime", "--duration",
                             str(duration), "--namespace", ns, "--no-viz"], env))
     load = os.getloadavg()[0]
+    probe = []
     try:
-        res = measure(args.seconds, args.hz, ns, twin=not args.no_twin)
+        res = measure(args.seconds, args.hz, ns, twin=not args.no_twin,
+                      on_start=lambda: probe.append(probe_start(args.seconds)))
     finally:
         for pr in reversed(procs):
             stop(pr)
+    res["stall_p99_ms"], res["stall_max_ms"] = probe_result(probe[0] if probe else None)
     res.update(free)
     res["limit_p99_ms"] = LIMIT_P99_MS
     res["load_average_1min"] = round((load + os.getloadavg()[0]) / 2, 2)
@@ -181,6 +213,8 @@ def main(argv=None) -> int:
         print(f"  p50 {res['p50_ms']:.2f} ms   p90 {res['p90_ms']:.2f} ms   "
               f"p99 {res['p99_ms']:.2f} ms   max {res['max_ms']:.2f} ms   "
               f"(limit p99 < {LIMIT_P99_MS:g} ms: {'ok' if ok else 'FAIL'})")
+        print(f"  machine: a plain process oversleeps a 5 ms sleep by {res['stall_p99_ms']:.1f} ms "
+              f"at p99 (max {res['stall_max_ms']:.1f} ms) meanwhile")
         print(f"  observer without ROS: {res['reading_us_median']:.0f} us per reading "
               f"(p99 {res['reading_us_p99']:.0f} us), {res['window_ms_median']:.2f} ms per "
               f"process window")
