@@ -35,6 +35,8 @@ from diagnostic_msgs.msg import DiagnosticArray, KeyValue
 from rosgraph_msgs.msg import Clock
 
 from ..model.config import ConfigError
+from ..streams.ros import QOS_ALERTS, QOS_MEASURED
+from ..streams.topics import ALERTS_TOPIC, stream_topics
 from .common import (CLOCK_TOPIC, CONTROL_TOPIC, DIAGNOSTICS_TOPIC, MSG_PACKAGE, QOS_CLOCK_ALL,
                      QOS_DIAGNOSTICS, QOS_LOOP, QOS_STATUS_READER, STATUS_TOPIC, TwinNode,
                      cdr_clock_ns, cdr_window_index, guarded, message_class, ros_type_name,
@@ -132,6 +134,11 @@ class RecorderNode(TwinNode):
                      "diagnostic_msgs/msg/DiagnosticArray", QOS_DIAGNOSTICS)
         for topic in (STATUS_TOPIC, CONTROL_TOPIC):
             self._record(KeyValue, topic, "diagnostic_msgs/msg/KeyValue", QOS_STATUS_READER)
+        # the patient's measurement streams, the observer's residuals, alerts and drive inputs:
+        # recorded beside the twin so that a monitoring session replays exactly
+        for topic, name in stream_topics():
+            self._record(message_class(name), topic, ros_type_name(name),
+                         QOS_ALERTS if topic == ALERTS_TOPIC else QOS_MEASURED)
         self.follow_coordinator()
         self.wall_timer(self.flush_period, self.bag.flush)
         self.wall_timer(0.05, self.check_drain)
