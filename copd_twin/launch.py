@@ -83,6 +83,9 @@ def add_launch_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--record", default=None, metavar="FILE.mcap",
                    help="record every twin topic into this rosbag2 MCAP file")
     p.add_argument("--no-viz", action="store_true", help="do not start the viz node")
+    p.add_argument("--observe", nargs="?", const="", default=None, metavar="STREAMS.yaml",
+                   help="also run the observer: predictions, residuals and alerts for the "
+                        "measurement streams (thresholds: config/streams.yaml or this file)")
     p.add_argument("--nodes", default="", metavar="A,B,...",
                    help="start only these nodes of the twin (e.g. sensor,controller here, the "
                         "rest on another host); the coordinator still waits for all")
@@ -147,6 +150,9 @@ def node_parameters(args, settings: dict, participants: list, checkpoint_dir=Non
         out["recorder"] = {"path": str(Path(args.record).resolve())}
     if "viz" in participants:
         out["viz"] = dict(block)
+    if "observer" in participants:
+        out["observer"] = {"config": args.observe or "", "preset": args.preset,
+                           "exit_with_twin": True}
     return out
 
 
@@ -246,6 +252,8 @@ def run_launch(args) -> int:
     names = ["clock", *BLOCKS]
     if args.record:
         names.append("recorder")
+    if args.observe is not None:
+        names.append("observer")
     if viewer.enabled and viz_available():
         names.append("viz")
     participants = [n for n in names if n != "clock"]

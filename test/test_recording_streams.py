@@ -1,4 +1,5 @@
-"""Measurement streams are recorded beside the twin (`launch --record`), read back with
+"""Measurement streams are observed (`launch --observe`) and recorded beside the twin
+(`launch --record`): the readings, the observer's predictions and residuals, read back with
 rosbags' AnyReader with their custom types."""
 
 import subprocess
@@ -18,7 +19,7 @@ PUBLISHER = textwrap.dedent("""
     pub = node.create_publisher(PulseOximetry, f"/{sys.argv[1]}/measured/pulse_oximetry",
                                 QOS_MEASURED)
     deadline = time.monotonic() + 20
-    while pub.get_subscription_count() == 0 and time.monotonic() < deadline:
+    while pub.get_subscription_count() < 2 and time.monotonic() < deadline:  # recorder, observer
         time.sleep(0.05)
     for i, spo2 in enumerate((97.0, 95.0, 93.0)):
         m = PulseOximetry(spo2=spo2, pulse_rate=70.0 + i)
@@ -36,7 +37,7 @@ def test_measurement_streams_are_recorded_with_the_twin(ros_env, tmp_path):
     bag = tmp_path / "session.mcap"
     launch = subprocess.Popen(
         [str(VENV / "bin" / "copd-twin"), "launch", "--duration", "12", "--mode", "realtime",
-         "--rate", "2", "--namespace", ns, "--record", str(bag), "--no-viz"],
+         "--rate", "2", "--namespace", ns, "--record", str(bag), "--no-viz", "--observe"],
         env=ros_env, cwd=REPO_ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
         stdin=subprocess.DEVNULL, text=True)
     try:
@@ -54,3 +55,7 @@ def test_measurement_streams_are_recorded_with_the_twin(ros_env, tmp_path):
     readings = other[f"/{ns}/measured/pulse_oximetry"]
     assert [m.spo2 for _, m in readings] == [97.0, 95.0, 93.0]
     assert len(windows[f"/{ns}/sensed_gases"]) == 12          # the twin is in the same bag
+    obs = [m for _, m in other[f"/{ns}/observer/spo2"] if m.status != m.PREDICTION]
+    assert [o.measured for o in obs] == [97.0, 95.0, 93.0]
+    for o in obs:                           # the twin's SpO2 and the residual beside each
+        assert 90.0 < o.predicted < 100.0 and abs(o.residual - (o.measured - o.predicted)) < 1e-9
