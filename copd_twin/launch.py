@@ -44,7 +44,8 @@ import yaml
 BLOCKS = ("sensor", "controller", "actuator", "process")
 STOP_GRACE = 10.0          # s to wait after SIGINT before SIGTERM
 KILL_GRACE = 3.0           # s to wait after SIGTERM before SIGKILL
-END_GRACE = 15.0           # s the other nodes may take to exit once the coordinator finished
+END_GRACE = 30.0           # s the other nodes may take to exit once the coordinator finished
+#                            (DDS teardown of a node can take seconds on a loaded machine)
 START_TIMEOUT = 120.0      # s (wall) the coordinator waits for the participants
 MAX_RESTARTS = 3           # restarts per node by default
 BACKOFF = 0.5              # s before the first restart, doubled for each further one
