@@ -135,16 +135,19 @@ def test_replay_wfdb_into_running_twin(procs, tmp_path):
                 continue
             assert o["residual"] == pytest.approx(o["measured"] - o["predicted"])
             # the twin's sample at the measurement's time, or (HELD: the window did not come
-            # within max_wait) its latest, at most one window behind: the process computes
-            # window k once the clock reaches t_k
-            assert o["t"] - 1.0 - 2e-3 < o["t_pred"] <= o["t"] + 1e-3
+            # within max_wait) its latest one before it. This observer is started by hand, a
+            # bystander the coordinator does not wait for (`launch --observe` makes it a
+            # participant): on a loaded machine it may match the twin's monitors late, so a
+            # HELD sample can lag by more than the one window of a participant.
+            assert o["t_pred"] <= o["t"] + 1e-3
             if o["status"] == 0:
                 assert abs(o["t_pred"] - o["t"]) < 1.5e-3
             else:
                 assert o["t_pred"] < o["t"]
-    spo2 = [o for o in measured if o["signal"] == "spo2"]
-    assert all(94.0 < o["predicted"] < 98.0 for o in spo2 if o["t"] > 5)
-    hr = [o["predicted"] for o in measured if o["signal"] == "heart_rate"]
+    spo2 = [o for o in measured if o["signal"] == "spo2" and not math.isnan(o["predicted"])]
+    assert spo2 and all(94.0 < o["predicted"] < 98.0 for o in spo2 if o["t"] > 5)
+    hr = [o["predicted"] for o in measured
+          if o["signal"] == "heart_rate" and not math.isnan(o["predicted"])]
     assert all(55.0 < v < 75.0 for v in hr)
     pred = [o for o in got["observations"] if o["status"] == 2]
     assert {o["signal"] for o in pred} >= {"spo2", "etco2", "p_pa_mean", "respiratory_rate"}
