@@ -63,15 +63,7 @@ def cmd_fit_spirometry(args) -> int:
                              ("sigma_static", args.sigma_static)) if v is not None}
     res = fit_spirometry(data, base, predicted_fev1=args.predicted_fev1,
                          profiles=args.profile, **sig)
-    if args.figure:
-        from .plots import spirometry_figure
-        spirometry_figure(res, args.figure)
-    if args.save_params:
-        _save_params(args.save_params, args.preset, res.result)
-    if args.json:
-        out = res.to_dict()
-        out["figure"] = args.figure
-        print(json.dumps(out, default=float))
+    if _write_outputs(args, res, "spirometry_figure"):
         return 0
     print(f"Spirometry fit of {args.file} ({data.kind}; base {args.preset or 'healthy'})")
     _print_estimates(res.result)
@@ -89,6 +81,21 @@ def cmd_fit_spirometry(args) -> int:
     return 0
 
 
+def _write_outputs(args, res, figure: str) -> bool:
+    """The figure, saved parameters and --json output every fit shares; True if printed JSON."""
+    if args.figure:
+        from . import plots
+        getattr(plots, figure)(res, args.figure)
+    if args.save_params:
+        _save_params(args.save_params, args.preset, res.result)
+    if args.json:
+        out = res.to_dict()
+        out["figure"] = args.figure
+        print(json.dumps(out, default=float))
+        return True
+    return False
+
+
 def cmd_fit_resting(args) -> int:
     from .data import read_vital_signs
     from .resting import NAMES, fit_resting
@@ -98,15 +105,7 @@ def cmd_fit_resting(args) -> int:
     names = tuple(args.params.split(",")) if args.params else NAMES
     res = fit_resting(data, base, names=names, exact_intervals=not args.fast, bin_s=args.bin,
                       skip_s=args.skip)
-    if args.figure:
-        from .plots import resting_figure
-        resting_figure(res, args.figure)
-    if args.save_params:
-        _save_params(args.save_params, args.preset, res.result)
-    if args.json:
-        out = res.to_dict()
-        out["figure"] = args.figure
-        print(json.dumps(out, default=float))
+    if _write_outputs(args, res, "resting_figure"):
         return 0
     segs = data.segments()
     print(f"Resting fit of {args.file} ({len(data.t)} samples, signals "
