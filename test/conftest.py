@@ -7,8 +7,10 @@ other runs or a twin running beside them, and they prove the venv works with no 
 """
 import os
 import pathlib
+import signal
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -60,3 +62,63 @@ def pytest_report_header(config):
 def pytest_configure(config):
     config.addinivalue_line('markers', 'slow: takes minutes (e.g. the headless-browser check '
                                        'of the web viewer); deselect with -m "not slow"')
+
+
+class Procs:
+    """Subprocesses of one test, stopped (SIGINT, then SIGKILL) whatever happens."""
+
+    def __init__(self, python, env):
+        self.python, self.env, self.procs = python, env, []
+
+    def start(self, *args, name=""):
+        p = subprocess.Popen([self.python, *args], env=self.env, cwd=REPO_ROOT,
+                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                             stdin=subprocess.DEVNULL, start_new_session=True)
+        p.name = name or args[0]
+        self.procs.append(p)
+        return p
+
+    def wait_line(self, p, word, timeout=60.0):
+        """Read p's output until a line contains ``word`` (fails on timeout or exit)."""
+        t0 = time.monotonic()
+        seen = []
+        while time.monotonic() - t0 < timeout:
+            line = p.stdout.readline()
+            seen.append(line)
+            if word in line:
+                return
+            if p.poll() is not None and not line:
+                break
+        pytest.fail(f"no '{word}': {''.join(seen)[-2000:]}")
+
+    def wait(self, p, timeout):
+        try:
+            out, _ = p.communicate(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            self.stop(p)
+            out, _ = p.communicate()
+            pytest.fail(f"{p.name} did not finish within {timeout} s:\n{out[-3000:]}")
+        p.output = out
+        return p.returncode
+
+    def stop(self, p, sig=signal.SIGINT, grace=10.0):
+        if p.poll() is None:
+            os.killpg(p.pid, sig)
+            try:
+                p.wait(grace)
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)
+                p.wait()
+
+    def close(self, grace=5.0):
+        for p in self.procs:
+            self.stop(p, grace=grace)
+            if p.stdout and not p.stdout.closed:
+                p.stdout.close()
+
+
+@pytest.fixture
+def procs(venv_python, ros_env):
+    ps = Procs(venv_python, ros_env)
+    yield ps
+    ps.close()

@@ -9,14 +9,11 @@ the clean ``ros_env`` with a namespace of its own.
 
 import json
 import os
-import signal
 import subprocess
 import textwrap
-import time
 
 import pytest
 
-from conftest import REPO_ROOT
 from copd_twin.fit.data import write_vital_signs
 from copd_twin.fit.synthetic import PatientPhase, vital_signs_recording
 from copd_twin.model.params import Params
@@ -89,49 +86,6 @@ CONTROLLER = textwrap.dedent("""
 """)
 
 
-class Procs:
-    def __init__(self, python, env):
-        self.python, self.env, self.procs = python, env, []
-
-    def start(self, *args):
-        p = subprocess.Popen([self.python, *args], env=self.env, cwd=REPO_ROOT, text=True,
-                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                             stdin=subprocess.DEVNULL, start_new_session=True)
-        self.procs.append(p)
-        return p
-
-    def wait_line(self, p, word, timeout=60.0):
-        t0 = time.monotonic()
-        seen = []
-        while time.monotonic() - t0 < timeout:
-            line = p.stdout.readline()
-            seen.append(line)
-            if word in line:
-                return
-            if p.poll() is not None and not line:
-                break
-        pytest.fail(f"no '{word}': {''.join(seen)[-2000:]}")
-
-    def close(self):
-        for p in self.procs:
-            if p.poll() is None:
-                os.killpg(p.pid, signal.SIGINT)
-                try:
-                    p.wait(10)
-                except subprocess.TimeoutExpired:
-                    os.killpg(p.pid, signal.SIGKILL)
-                    p.wait()
-            if p.stdout:
-                p.stdout.close()
-
-
-@pytest.fixture
-def procs(venv_python, ros_env):
-    ps = Procs(venv_python, ros_env)
-    yield ps
-    ps.close()
-
-
 def test_fit_node_estimates_publishes_and_pushes(procs, tmp_path):
     ns = f"fit{os.getpid()}"
     patient = Params().replace(circulation={"R_pa": 0.30}, heart_rate={"H_c": 60.0})
@@ -170,7 +124,7 @@ def test_fit_node_estimates_publishes_and_pushes(procs, tmp_path):
     assert last["pushed"]["circulation.R_pa"]["process"] == "ok"
     assert "circulation.R_pa" not in str(last["pushed"].get("heart_rate.H_c"))
     # published on fit/estimates, and the controller saw the new H_c
-    procs.close()
+    procs.close(grace=10.0)
     got = json.loads(heard.read_text())
     assert len(got["estimates"]) == 2
     st = got["estimates"][-1]

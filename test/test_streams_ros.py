@@ -7,65 +7,15 @@ of its own. The twin is the distributed one (``copd_twin.launch`` or its nodes b
 import json
 import math
 import os
-import signal
-import subprocess
 import textwrap
 import time
 
 import pytest
 
-from conftest import REPO_ROOT
 from streams_helpers import SHORT
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 LISTENER = os.path.join(HERE, "streams_listener.py")
-
-
-class Procs:
-    """Subprocesses of one test, stopped (SIGINT, then SIGKILL) whatever happens."""
-
-    def __init__(self, python, env):
-        self.python, self.env, self.procs = python, env, []
-
-    def start(self, *args, name=""):
-        p = subprocess.Popen([self.python, *args], env=self.env, cwd=REPO_ROOT,
-                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                             stdin=subprocess.DEVNULL, start_new_session=True)
-        p.name = name or args[0]
-        self.procs.append(p)
-        return p
-
-    def wait(self, p, timeout):
-        try:
-            out, _ = p.communicate(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            self.stop(p)
-            out, _ = p.communicate()
-            pytest.fail(f"{p.name} did not finish within {timeout} s:\n{out[-3000:]}")
-        p.output = out
-        return p.returncode
-
-    def stop(self, p, sig=signal.SIGINT, grace=10.0):
-        if p.poll() is None:
-            os.killpg(p.pid, sig)
-            try:
-                p.wait(grace)
-            except subprocess.TimeoutExpired:
-                os.killpg(p.pid, signal.SIGKILL)
-                p.wait()
-
-    def close(self):
-        for p in self.procs:
-            self.stop(p, grace=5.0)
-            if p.stdout and not p.stdout.closed:
-                p.stdout.close()
-
-
-@pytest.fixture
-def procs(venv_python, ros_env):
-    ps = Procs(venv_python, ros_env)
-    yield ps
-    ps.close()
 
 
 def wait_ready(p, timeout=30.0, word="ready"):
