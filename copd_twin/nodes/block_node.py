@@ -18,7 +18,8 @@ Restarts (see :mod:`copd_twin.nodes.checkpoint`): with a ``checkpoint_dir`` the 
 state after every window, before publishing the window's output, and a node started again
 (by the launcher's supervision) continues from that checkpoint. Nothing is lost or duplicated:
 
-- the restarted node re-publishes its last output (readers drop a window index they have);
+- the restarted node re-publishes its last output (readers drop a window index they have),
+  once its new writers matched the readers of the run's start (the recorder asks for nothing);
 - a node that waits for a window keeps asking for it in its status (``requests`` counter and
   ``need`` = {input topic: window index}): at once and every ``RESEND_PERIOD`` after a
   restart, after ``RESEND_AFTER`` otherwise; the producer of that topic re-publishes the
@@ -57,6 +58,7 @@ from .parameters import declare_model_parameters, declare_string, param_groups
 CACHE = 8                 # output messages kept for re-sending
 RESEND_AFTER = 2.0        # s (wall) waiting for an input before asking for it again
 RESEND_PERIOD = 0.5       # s (wall) between requests after a restart
+MATCH_TIMEOUT = 10.0      # s (wall) a restarted node waits for its writers to match the readers
 RESTARTS_ENV = "COPD_TWIN_RESTARTS"   # set by the launcher: how often this node was restarted
 
 
@@ -102,7 +104,8 @@ class BlockNode(TwinNode):
         self.pending = None              # decoded input of window k, waiting to be advanced
         self.clock_ns = -1               # latest /clock (leading block only)
         self.leading = leads(block_cls)
-        self.n_windows = None            # known once the coordinator started the run
+        self.n_windows = None            # known once the node joined the run
+        self.start_info = None           # the coordinator's status when it started the run
         self.cache = {}                  # output index -> (output msg, monitor msg or None)
         self.requests = 0                # times we asked for our input (status 'requests')
         self.need = None                 # {topic: index} we ask for
@@ -165,10 +168,33 @@ class BlockNode(TwinNode):
         return {"next_window": self.k, "pending": self.pending is not None}
 
     def on_start(self, info: dict) -> None:
-        self.n_windows = int(info["windows"])
         if int(info.get("window_ns", self.window_ns)) != self.window_ns:
             self.report("config", f"window {self.window_ns} ns differs from the "
                                   f"coordinator's {info['window_ns']} ns")
+        self.start_info = info
+        self.t_restart = self.wall_now()
+        self.resume_when_matched()
+
+    def unmatched(self) -> dict:
+        """{topic: (matched, expected)} of our outputs whose readers of the run's start are not
+        all matched yet (a restarted node's new writers are discovered anew)."""
+        expected = self.start_info.get("expected_readers", {})
+        return {topic: (count, expected[topic]) for topic, count in self.matched().items()
+                if count < expected.get(topic, 0)}
+
+    def resume_when_matched(self) -> None:
+        """Join the run: at once at its start; after a restart only once our writers matched
+        every reader they had (the recorder too, which asks for nothing: a re-published window
+        it had not matched yet would be missing from the recording), or after
+        ``MATCH_TIMEOUT`` with a warning (a reader that died is not waited for)."""
+        if self.restored is not None and self.n_windows is None:
+            unmatched = self.unmatched()
+            if unmatched and self.wall_now() - self.t_restart < MATCH_TIMEOUT:
+                return
+            if unmatched:
+                self.report("unmatched", "resuming with readers missing: " + ", ".join(
+                    f"{t} {m}/{e}" for t, (m, e) in unmatched.items()))
+        self.n_windows = int(self.start_info["windows"])
         self.t_input = self.wall_now()
         cp = self.restored
         if cp is not None:              # re-publish the last output (readers drop duplicates)
@@ -198,6 +224,8 @@ class BlockNode(TwinNode):
     @guarded
     def check_input(self) -> None:
         """Ask for the input of window k if it is overdue (at once after a restart)."""
+        if self.start_info is not None and self.n_windows is None:
+            self.resume_when_matched()
         if not self.waiting():
             return
         now = self.wall_now()

@@ -94,6 +94,7 @@ class ClockNode(TwinNode):
                                      QOS_LOOP, raw=True)
         self.create_subscription(KeyValue, STATUS_TOPIC, self.on_participant, QOS_STATUS_READER)
         self.statuses = {}
+        self.expected_readers = Counter()                # per topic, at the start
         self.delivered = {b: 0 for b in BLOCK_NAMES}     # windows delivered, per block
         self.late = {b: set() for b in BLOCK_NAMES}      # windows found late, not yet here
         self.late_count = Counter()                      # late windows, per block
@@ -123,7 +124,8 @@ class ClockNode(TwinNode):
         if self.n_windows is None:
             return {"mode": self.mode}
         extra = {"mode": self.mode, "rate": self.rate, "windows": self.n_windows,
-                 "window_ns": self.window_ns, "end_ns": self.end_ns}
+                 "window_ns": self.window_ns, "end_ns": self.end_ns,
+                 "expected_readers": dict(self.expected_readers)}
         if self.requests:
             extra.update(requests=self.requests, need=self.need)
         return extra
@@ -161,7 +163,7 @@ class ClockNode(TwinNode):
         missing = [p for p in self.participants if p not in self.statuses]
         if missing:
             return [f"{', '.join(missing)} not up"]
-        expected = Counter(self.readers())
+        expected = self.expected_readers = Counter(self.readers())
         for status in self.statuses.values():
             expected.update(status.get("readers", {}))
         problems = []
