@@ -16,6 +16,8 @@ There is no ros2 launch with the PyPI wheels, so this is a small launcher of its
   :mod:`copd_twin.nodes.checkpoint`) while the coordinator holds the clock (lockstep) and the
   twin re-sends what it needs; the recorder continues in a new segment ``FILE.N.mcap``
   (docs/reliability.md);
+- ``--drive fio2,arterial_gases`` (or a streams YAML) adds the drive node: measured inputs in
+  place of simulated ones (the process reads ``drive/fio2``; the sensor ``blood_gases_driven``);
 - ``--nodes a,b`` starts only part of the twin (the rest on another host);
 - stops all nodes (SIGINT, then SIGTERM, then SIGKILL) on Ctrl-C / SIGTERM, when the run ends
   or when a node dies for good, and returns non-zero when a node failed.
@@ -87,6 +89,11 @@ def add_launch_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--observe", nargs="?", const="", default=None, metavar="STREAMS.yaml",
                    help="also run the observer: predictions, residuals and alerts for the "
                         "measurement streams (thresholds: config/streams.yaml or this file)")
+    p.add_argument("--drive", default=None, metavar="WHAT|STREAMS.yaml",
+                   help="measured inputs in place of simulated ones, via the drive node: "
+                        "'fio2' (inspired O2 from measured/inspired_o2), 'arterial_gases' "
+                        "(measured/blood_gas into the sensor) or both comma-separated; or a "
+                        "streams YAML whose drive: section selects them")
     p.add_argument("--nodes", default="", metavar="A,B,...",
                    help="start only these nodes of the twin (e.g. sensor,controller here, the "
                         "rest on another host); the coordinator still waits for all")
@@ -132,7 +139,44 @@ def check_options(args) -> dict:
         raise LaunchError(f"--namespace '{args.namespace}' is not a valid ROS namespace")
     if args.record and (Path(args.record).exists() or Path(args.record + ".part").exists()):
         raise LaunchError(f"--record: {args.record} exists already")
-    return {"duration": duration, "namespace": namespace, "window": params.numerics.window}
+    return {"duration": duration, "namespace": namespace, "window": params.numerics.window,
+            "drive": drive_settings(args)}
+
+
+DRIVABLE = {"fio2": "measured", "arterial_gases": "measured"}
+
+
+def drive_settings(args) -> dict | None:
+    """``--drive``: {"config": streams YAML for the drive node (None: write ``yaml``),
+    "yaml": its text, "fio2": bool, "arterial_gases": bool}; None without ``--drive``."""
+    from .streams.alerts import load_config
+    if args.drive is None:
+        return None
+    spec = args.drive.strip()
+    try:
+        if spec.endswith((".yaml", ".yml")) or Path(spec).is_file():
+            config, text = spec, None
+            drive = load_config(spec)["drive"]
+        else:
+            what = [w.strip() for w in spec.split(",") if w.strip()]
+            unknown = [w for w in what if w not in DRIVABLE]
+            if unknown or not what:
+                raise LaunchError(f"--drive {spec!r}: one or more of {', '.join(DRIVABLE)} "
+                                  f"(comma-separated), or a streams YAML")
+            base = yaml.safe_load(Path(args.observe).read_text()) if args.observe else {}
+            base = dict(base or {})
+            base["drive"] = {**(base.get("drive") or {}), **{w: DRIVABLE[w] for w in what}}
+            config, text = None, yaml.safe_dump(base)
+            drive = {**load_config(args.observe or None)["drive"], **base["drive"]}
+    except (OSError, yaml.YAMLError, ValueError) as e:
+        raise LaunchError(f"--drive: {e}") from None
+    out = {"config": config, "yaml": text,
+           "fio2": drive.get("fio2") == "measured",
+           "arterial_gases": drive.get("arterial_gases") == "measured"}
+    if not (out["fio2"] or out["arterial_gases"]):
+        raise LaunchError(f"--drive {spec}: its drive: section drives nothing (set drive.fio2 "
+                          f"or drive.arterial_gases to measured)")
+    return out
 
 
 def node_parameters(args, settings: dict, participants: list, checkpoint_dir=None) -> dict:
@@ -154,7 +198,21 @@ def node_parameters(args, settings: dict, participants: list, checkpoint_dir=Non
     if "observer" in participants:
         out["observer"] = {"config": args.observe or "", "preset": args.preset,
                            "exit_with_twin": True}
+    drive = settings["drive"]
+    if drive:
+        out["drive"] = {"config": drive["config"] or ""}
+        out["process"]["drive_fio2"] = drive["fio2"]
     return out
+
+
+def node_remaps(settings: dict) -> dict:
+    """Extra ``-r`` remappings per node: with the arterial gases driven, the sensor reads the
+    drive node's ``blood_gases_driven`` instead of the process's ``blood_gases``."""
+    from .streams.topics import DRIVEN_GASES_TOPIC
+    drive = settings["drive"]
+    if drive and drive["arterial_gases"]:
+        return {"sensor": ["-r", f"blood_gases:={DRIVEN_GASES_TOPIC}"]}
+    return {}
 
 
 def user_params_file(name: str):
@@ -255,6 +313,8 @@ def run_launch(args) -> int:
         names.append("recorder")
     if args.observe is not None:
         names.append("observer")
+    if settings["drive"]:
+        names.append("drive")
     if viewer.enabled and viz_available():
         names.append("viz")
     participants = [n for n in names if n != "clock"]
@@ -269,7 +329,12 @@ def run_launch(args) -> int:
     run_dir = Path(tempfile.mkdtemp(prefix="copd-twin-launch-"))
     params = node_parameters(args, settings, participants,
                              run_dir / "checkpoints" if args.max_restarts else None)
+    if settings["drive"] and settings["drive"]["yaml"] is not None:
+        drive_file = run_dir / "drive-streams.yaml"
+        drive_file.write_text(settings["drive"]["yaml"])
+        params["drive"]["config"] = str(drive_file)
     remap = ["-r", f"__ns:=/{ns}", "-r", f"/clock:=/{ns}/clock"] if ns else []
+    remaps = node_remaps(settings)
     lock = threading.Lock()
     children = []
     stop_signal = []
@@ -287,7 +352,7 @@ def run_launch(args) -> int:
             pfile.write_text(yaml.safe_dump({"/**": {"ros__parameters": params[name]}}))
             files = [f for f in (user_params_file(name), pfile) if f]
             cmd = [sys.executable, "-m", f"copd_twin.nodes.{name}_node", "--ros-args",
-                   *remap, *[a for f in files for a in ("--params-file", str(f))]]
+                   *remap, *remaps.get(name, []), *[a for f in files for a in ("--params-file", str(f))]]
             children.append(Child(name, f"{ns}/{name}" if ns else name, cmd, lock))
         t_end = None
         restart_at = {}                # index in children -> monotonic time of the restart

@@ -383,12 +383,14 @@ def test_invalid_parameters_give_one_line_and_exit_2(ros_env, venv_python, args,
 
 def test_launch_refuses_bad_options(ros_env, venv_python):
     """One line on stderr, exit status 2, nothing started (all cases in one interpreter)."""
-    code = textwrap.dedent('''
+    streams = REPO_ROOT / 'config' / 'streams.yaml'        # its drive: section drives nothing
+    code = textwrap.dedent(f'''
         import contextlib, io, json
         from copd_twin.launch import main
         out = []
         for args in (["--preset", "nope"], ["--duration", "-5"], ["--namespace", "1bad"],
-                     ["--window", "50"], ["--mode", "fast"]):
+                     ["--window", "50"], ["--mode", "fast"], ["--drive", "oxygen"],
+                     ["--drive", "{streams}"], ["--drive", "missing.yaml"]):
             err = io.StringIO()
             with contextlib.redirect_stderr(err):
                 try:
@@ -405,7 +407,10 @@ def test_launch_refuses_bad_options(ros_env, venv_python):
     for (code, err), message in zip(results, ("unknown preset 'nope'",
                                               "--duration must be positive",
                                               "not a valid ROS namespace", "numerics.window",
-                                              "invalid choice: 'fast'")):
+                                              "invalid choice: 'fast'",
+                                              "--drive 'oxygen': one or more of fio2, "
+                                              "arterial_gases", "drives nothing",
+                                              "--drive: ")):
         assert code == 2 and message in err and 'Traceback' not in err, (code, err)
 
 

@@ -188,10 +188,14 @@ GAS_PUBLISHER = textwrap.dedent("""
     rclpy.init()
     node = Node('analyser', namespace='/' + sys.argv[1])
     pub = node.create_publisher(ArterialBloodGas, 'measured/blood_gas', ros.QOS_MEASURED)
+    def drive_matched():      # the drive node's reader (the recorder reads the topic too)
+        return any(i.node_name == 'drive' for i in node.get_subscriptions_info_by_topic(
+            pub.topic_name)) and pub.get_subscription_count() > 0
     t0 = time.monotonic()
-    while pub.get_subscription_count() == 0:
+    while not drive_matched():
         rclpy.spin_once(node, timeout_sec=0.05)
-        assert time.monotonic() - t0 < 30, 'no drive node'
+        assert time.monotonic() - t0 < 60, 'no drive node'
+    time.sleep(0.5)           # the match is seen from both sides
     m = ArterialBloodGas(pao2=50.0, paco2=41.0, hco3=25.0, ph=7.4)
     m.header.stamp = ros.to_time(5.0)
     pub.publish(m)
@@ -199,25 +203,18 @@ GAS_PUBLISHER = textwrap.dedent("""
 """)
 
 
-def test_measured_blood_gas_drives_the_sensor(procs, tmp_path):
-    """drive.arterial_gases: measured: the sensor reads blood_gases_driven; from the ABG's stamp
-    (5 s) the peripheral pO2 signal is K_O2,s x 50 mmHg, and the heart rate goes up."""
+def test_launch_drive_arterial_gases_feeds_the_sensor(procs, tmp_path):
+    """``launch --drive arterial_gases``: the sensor reads blood_gases_driven; from the ABG's
+    stamp (5 s) the peripheral pO2 signal is K_O2,s x 50 mmHg, and the heart rate goes up."""
     from copd_twin.model.params import Params
     ns = f"wd{os.getpid()}"
-    cfg = tmp_path / "streams.yaml"
-    cfg.write_text("drive: {arterial_gases: measured}\n")
     bag = tmp_path / "run.mcap"
-    drive = procs.start("-m", "copd_twin.nodes.drive_node", *ns_args(ns),
-                        "-p", f"config:={cfg}", name="drive")
     gas = procs.start("-c", GAS_PUBLISHER, ns, name="analyser")
+    twin = procs.start("-m", "copd_twin.launch", "--duration", "30", "--mode", "realtime",
+                       "--rate", "4", "--namespace", ns, "--no-viz", "--drive",
+                       "arterial_gases", "--record", str(bag), name="twin")
     assert procs.wait(gas, 60) == 0, gas.output[-2000:]
-    rec = procs.start("-m", "copd_twin.nodes.recorder_node", *ns_args(ns), "-p",
-                      f"path:={bag}", name="recorder")
-    clock, nodes = start_twin(procs, ns, 30, extra=("drive", "recorder"),
-                              sensor_args=("-r", "blood_gases:=blood_gases_driven"))
-    assert procs.wait(clock, 120) == 0, clock.output[-3000:]
-    for p in nodes + [rec, drive]:
-        assert procs.wait(p, 30) == 0, p.output[-3000:]
+    assert procs.wait(twin, 120) == 0, twin.output[-3000:]
     from rosbags.highlevel import AnyReader
     from copd_twin.streams.sources import typestore
     import numpy as np
@@ -236,6 +233,81 @@ def test_measured_blood_gas_drives_the_sensor(procs, tmp_path):
     assert sensed[29] == pytest.approx(k * 50.0)
     assert np.all(np.abs(sensed[3] - k * 50.0) > 10)          # before: the process's
     assert hr[29] > hr[4] + 5.0                               # hypoxaemia raises the HR
+
+
+FIO2_DEVICE = textwrap.dedent("""
+    import sys, time
+    import rclpy
+    from rclpy.node import Node
+    from rclpy.duration import Duration
+    from rosgraph_msgs.msg import Clock
+    from copd_twin_msgs.msg import InspiredOxygen
+    from copd_twin.nodes.common import QOS_CLOCK
+    from copd_twin.streams import ros
+    ns, t_set, fio2 = sys.argv[1], float(sys.argv[2]), float(sys.argv[3])
+    rclpy.init()
+    node = Node('blender', namespace='/' + ns)
+    pub = node.create_publisher(InspiredOxygen, 'measured/inspired_o2', ros.QOS_MEASURED)
+    now = [0.0]
+    node.create_subscription(Clock, f'/{ns}/clock', lambda m: now.__setitem__(
+        0, m.clock.sec + m.clock.nanosec * 1e-9), QOS_CLOCK)
+    t0 = time.monotonic()
+    while now[0] < t_set:
+        rclpy.spin_once(node, timeout_sec=0.01)
+        assert time.monotonic() - t0 < 90, 'no drive node or no clock'
+    def send(value, t):
+        m = InspiredOxygen(fio2=value)
+        m.header.stamp = ros.to_time(t)
+        pub.publish(m)
+    send(float('nan'), now[0])              # rejected by the drive node, never used
+    send(fio2, now[0])                      # the blender's setting, stamped with the sim time
+    pub.wait_for_all_acked(Duration(seconds=5))
+    print(f'set {fio2} at {now[0]:.3f}', flush=True)
+""")
+
+
+def test_launch_drive_fio2_from_the_device_setting(procs, tmp_path):
+    """``launch --drive fio2``: a blender setting (FiO2 0.15 at t ~ 6 s) replaces the scenario's
+    room air in the process block from its stamp (or the next window) on; the NaN one is
+    rejected; the arterial pO2 falls."""
+    from test_distributed import read_bag
+    import numpy as np
+    ns = f"wf{os.getpid()}"
+    bag = tmp_path / "fio2.mcap"
+    device = procs.start("-c", FIO2_DEVICE, ns, "6.0", "0.15", name="blender")
+    twin = procs.start("-m", "copd_twin.launch", "--duration", "40", "--mode", "realtime",
+                       "--rate", "4", "--namespace", ns, "--no-viz", "--drive", "fio2",
+                       "--record", str(bag), name="twin")
+    assert procs.wait(device, 120) == 0, device.output[-2000:]
+    assert procs.wait(twin, 120) == 0, twin.output[-3000:]
+    t_set = float(device.output.split("set 0.15 at ")[1].split()[0])
+    assert "inspired O2 driven by" in twin.output, twin.output[-3000:]
+    windows, other = read_bag(bag)
+    mon = windows[f"/{ns}/process/monitor"]
+    assert sorted(mon) == list(range(40))
+    j = list(mon[0].names).index("f_O2_m")
+    n = mon[0].window.n_samples
+    f = np.concatenate([np.asarray(mon[k].data).reshape(-1, n)[j] for k in range(40)])
+    t = np.arange(f.size) * mon[0].window.sample_period
+    assert np.all(f[t < t_set - 1e-9] == 0.21)              # room air until the setting
+    assert np.all(f[t >= np.floor(t_set) + 2.0] == 0.15)    # its window or the next on
+    assert set(np.unique(f)) == {0.21, 0.15}
+    first = t[np.argmax(f == 0.15)]
+    assert first == pytest.approx(t_set, abs=1e-3) or first == np.ceil(t_set)
+    gases = windows[f"/{ns}/blood_gases"]
+    assert np.mean(gases[39].p_o2_sa) < np.mean(gases[5].p_o2_sa) - 8.0
+    # the driven distributed run equals ClosedLoop with the setting as a scenario step
+    import dataclasses
+    from test_distributed import compare_with_in_process
+    from copd_twin.model.config import load_params, load_scenario
+    scenario = dataclasses.replace(load_scenario(None), fio2=((0.0, 0.21), (first, 0.15)))
+    bad = compare_with_in_process(windows, load_params("healthy"), scenario, 40, ns=f"/{ns}")
+    assert not bad, "\n".join(bad[:20])
+    drive = [s for _, arr in other[f"/{ns}/diagnostics"] for s in arr.status
+             if s.name.endswith("/drive")]
+    assert drive, "no drive diagnostics recorded"
+    values = {kv.key: kv.value for kv in drive[-1].values}
+    assert values["fio2.accepted"] == "1" and values["fio2.rejected.nan"] == "1"
 
 
 def run_session(procs, tmp_path, name, source, replay_args, record=None):

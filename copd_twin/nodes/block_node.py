@@ -336,6 +336,9 @@ class BlockNode(TwinNode):
         self.report("retuned", f"window {self.k}: {text}", level=DiagnosticStatus.OK)
 
     # --- advancing -----------------------------------------------------------------------
+    def before_advance(self, k: int) -> None:
+        """Hook of a subclass: set time-varying inputs of the block for window k."""
+
     def try_advance(self) -> None:
         """Advance window k if its input is here, the run started and (leading) the clock
         reached t_k."""
@@ -349,6 +352,7 @@ class BlockNode(TwinNode):
         k, u, self.pending = self.k, self.pending, None
         if self.retune_pending:
             self.apply_retune()
+        self.before_advance(k)
         try:
             y, monitors = self.block.advance(k, self.state_arrays, u)
         except ValueError as e:

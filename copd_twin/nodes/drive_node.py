@@ -1,8 +1,10 @@
 """The drive node: validated measurements in place of simulated inputs (config ``drive:``).
 
 - ``drive.fio2: measured``: each valid FiO2 of ``measured/inspired_o2`` is republished on
-  ``drive/fio2`` (copd_twin_msgs/InspiredOxygen, validated, canonical fraction) for the process
-  node, which turns the settings into its scenario (:class:`copd_twin.streams.drive.MeasuredFiO2`).
+  ``drive/fio2`` (copd_twin_msgs/InspiredOxygen, validated, canonical fraction; transient
+  local, so a restarted process gets the settings in force) for the process node
+  (``drive_fio2: true``), which turns the settings into its scenario
+  (:class:`copd_twin.streams.drive.MeasuredFiO2`).
 - ``drive.arterial_gases: measured``: the node sits between the process and the sensor: it reads
   ``blood_gases``, replaces the arterial PaO2, PaCO2, HCO3- by the valid values of
   ``measured/blood_gas`` where they hold (:class:`copd_twin.streams.drive.GasOverride`) and
@@ -53,7 +55,7 @@ class DriveNode(TwinNode):
         self.replaced = 0
         if self.fio2_mode == "measured":
             self.fio2_pub = self.create_publisher(InspiredOxygen, DRIVE_FIO2_TOPIC,
-                                                  ros.QOS_MEASURED)
+                                                  ros.QOS_SETTING)
             self.create_subscription(InspiredOxygen, DEVICES["inspired_o2"].topic,
                                      self.on_fio2, qos_in)
         if self.gas_mode == "measured":

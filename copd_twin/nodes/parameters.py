@@ -98,6 +98,7 @@ def declare(node, name: str, default, description: str, ptype: int, bounds=None,
         kind = {ParameterType.PARAMETER_DOUBLE: "a number",
                 ParameterType.PARAMETER_DOUBLE_ARRAY: "a list of numbers",
                 ParameterType.PARAMETER_STRING: "a string",
+                ParameterType.PARAMETER_BOOL: "true or false",
                 ParameterType.PARAMETER_STRING_ARRAY: "a list of strings"}.get(ptype, "?")
         raise ConfigError(f"parameter {name}: expected {kind}, got "
                           f"{_override_text(node, name)}") from None

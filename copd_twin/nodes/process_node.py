@@ -1,11 +1,57 @@
-"""The process block as a ROS node (all logic in :mod:`copd_twin.nodes.block_node`)."""
+"""The process block as a ROS node (all logic in :mod:`copd_twin.nodes.block_node`).
+
+With ``drive_fio2`` true the inspired O2 fraction comes from ``drive/fio2`` (the drive node's
+validated device settings, :mod:`copd_twin.nodes.drive_node`) instead of the scenario: before
+each window the block's scenario becomes :meth:`MeasuredFiO2.scenario_for` the settings
+received so far. A setting acts from its stamp if it arrived before its window was advanced,
+else from the next window (the process monitor ``f_O2_m`` records what was used). The topic
+keeps its recent settings (transient local), so a restarted process gets the one in force.
+"""
+
+import math
+
+from copd_twin_msgs.msg import InspiredOxygen
+from rcl_interfaces.msg import ParameterType
 
 from ..model.process import Process
-from .block_node import main as block_main
+from ..streams import ros
+from ..streams.drive import MeasuredFiO2
+from ..streams.topics import DRIVE_FIO2_TOPIC
+from .block_node import BlockNode
+from .common import guarded, run_node
+from .parameters import declare
+
+
+class ProcessNode(BlockNode):
+    def __init__(self):
+        super().__init__(Process)
+        self.fio2 = None
+        if declare(self, "drive_fio2", False, "inspired O2 from drive/fio2 (the drive node) "
+                   "instead of the scenario", ParameterType.PARAMETER_BOOL):
+            self.fio2 = MeasuredFiO2()
+            self.create_subscription(InspiredOxygen, DRIVE_FIO2_TOPIC, self.on_fio2,
+                                     ros.QOS_SETTING)
+            self.get_logger().info(f"inspired O2 driven by "
+                                   f"'{self.resolve_topic_name(DRIVE_FIO2_TOPIC)}'")
+
+    @guarded
+    def on_fio2(self, msg: InspiredOxygen) -> None:
+        t = ros.from_time(msg.header.stamp)
+        if not (math.isfinite(msg.fio2) and 0.0 < msg.fio2 <= 1.0 and t >= 0.0):
+            self.report("rejected_fio2", f"drive/fio2 {msg.fio2!r} at {t:g} s: not a "
+                                         f"fraction in (0, 1] at a sim time >= 0")
+            return
+        self.fio2.add(t, float(msg.fio2))
+        self.counts["fio2_settings"] += 1
+
+    def before_advance(self, k: int) -> None:
+        if self.fio2 is not None:
+            self.block.scenario = self.fio2.scenario_for(self.scenario,
+                                                         k * self.window_ns * 1e-9)
 
 
 def main(argv=None) -> int:
-    return block_main(Process, argv)
+    return run_node(ProcessNode, "copd-twin-process", argv)
 
 
 if __name__ == "__main__":

@@ -30,6 +30,8 @@ QOS_OBSERVATION = QOS_MEASURED
 QOS_ALERTS = QoSProfile(depth=100, history=HistoryPolicy.KEEP_LAST,
                         reliability=ReliabilityPolicy.RELIABLE,
                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# Settings (the driven FiO2): a late or restarted reader gets the ones in force.
+QOS_SETTING = QOS_ALERTS
 # The twin's monitor windows: reliable like the twin's writers, a bounded queue of our own.
 QOS_MONITOR = QoSProfile(depth=50, history=HistoryPolicy.KEEP_LAST,
                          reliability=ReliabilityPolicy.RELIABLE,
