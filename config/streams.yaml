@@ -42,7 +42,10 @@ zero_means_missing: {}        # signal -> true/false: override of the spec (e.g.
 
 observer:
   publish_predictions: true   # one PREDICTION Observation per signal and twin window
-  p_pa_mean_window: 5.0       # s averaged for the predicted mean P_pa
+  p_pa_mean_window: 5.0       # s averaged for the predicted mean P_pa, and for the measured
+                              # one from a waveform-only catheter (>= 80 % covered, 1 per s)
+  predict_spirometry: true    # FEV1, FVC, FEV1/FVC predicted by the twin's own forced
+                              # manoeuvre with its parameters (computed once, ~1 s at start)
   horizon: 60.0               # s of twin monitor samples kept at full rate (older: window means)
   max_wait: 0.0               # wall s a measurement may wait for the twin to reach its time
                               # before it is compared with the twin's latest sample (HELD).

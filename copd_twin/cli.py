@@ -84,19 +84,16 @@ def cmd_simulate(args) -> int:
 
 
 def cmd_spirometry(args) -> int:
-    from .model.analysis import SPIROMETRY_UNITS, spirometry
+    from .model.analysis import SPIROMETRY_UNITS, simulated_spirometry
     from .model.config import load_params
-    from .model.loop import ClosedLoop
     from .model.scenario import spirometry_test
 
     params = load_params(args.preset)
-    scenario = spirometry_test()
-    update, close = _progress(scenario.duration, args.quiet)
+    update, close = _progress(spirometry_test().duration, args.quiet)
     try:
-        trace = ClosedLoop(params, scenario).run(progress=update)
+        metrics = simulated_spirometry(params, progress=update)
     finally:
         close()
-    metrics = spirometry(trace)
     curve = metrics.pop("curve")
     if args.json:
         print(json.dumps(dict(metrics, flow_volume_curve=curve) if args.curve else metrics))

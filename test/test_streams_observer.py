@@ -184,6 +184,66 @@ def dict_rule(name, signal, limit, **kw):
     return Rule(name, signal, limit, below=False, **kw)
 
 
+def catheter(t0, t1, mean, rate=120.0, batch=0.1, hr=1.2, gap=()):
+    """Readings of a waveform-only PA catheter: mean + 10 sin(2 pi hr t) mmHg."""
+    out = []
+    for start in np.arange(t0, t1 - 1e-9, batch):
+        t = start + np.arange(int(round(batch * rate))) / rate
+        v = mean + 10.0 * np.sin(2 * np.pi * hr * t)
+        if gap and gap[0] <= start < gap[1]:
+            continue
+        out.append(Reading(float(start), "pulmonary_artery_pressure",
+                           {"pressure": v, "mean": math.nan}, 1.0 / rate))
+    return out
+
+
+def test_mean_p_pa_from_the_waveform_alone():
+    """The catheter sends only its waveform: the observer derives the mean P_pa over the
+    p_pa_mean_window (5 s) once it is 80 % covered, once per second, against the twin's mean;
+    a dropout gives no mean until the window is covered again; mean > 20 raises the alert."""
+    observer = Observer()
+    readings = catheter(0.0, 12.0, 24.0) + catheter(12.0, 20.0, 24.0, gap=(13.0, 16.0))
+    obs, alerts, _ = run(observer, readings, 20.0, tick=False)
+    means = [o for o in obs if o.signal == "p_pa_mean" and o.status != PREDICTION]
+    t = np.array([o.t for o in means])
+    assert t[0] == pytest.approx(4.0 - 1 / 120.0, abs=0.02)           # 80 % of 5 s covered
+    assert np.all(np.diff(t) >= 1.0 - 1e-9)                            # at most one per s
+    assert not np.any((t > 14.9) & (t < 19.0))                          # the 3 s dropout
+    for o in means:
+        assert o.measured == pytest.approx(24.0, abs=0.6)               # a few beats: +- 0.6
+        assert o.residual == pytest.approx(o.measured - o.predicted)
+        assert 5.0 < o.predicted < 25.0                                  # the twin's mean P_pa
+    ph = [a for a in alerts if a.name == "pulmonary_hypertension" and a.state == RAISED]
+    assert ph and ph[0].t == pytest.approx(t[0])
+    assert observer.counts.accepted["p_pa_mean"] == len(means)
+
+
+def test_a_device_mean_is_used_as_sent():
+    observer = Observer()
+    r = catheter(0.0, 6.0, 30.0)
+    for x in r:
+        x.values["mean"] = 18.0
+    obs, _, _ = run(observer, r, 7.0, tick=False)
+    means = {o.measured for o in obs if o.signal == "p_pa_mean" and o.status != PREDICTION}
+    assert means == {18.0}
+
+
+def test_spirometry_predicted_by_the_twins_own_manoeuvre():
+    from copd_twin.model.analysis import simulated_spirometry
+    spiro = simulated_spirometry(load_params("small-airways"))
+    observer = Observer(spirometry=spiro)
+    r = Reading(2.0, "spirometry", {"fev1": 1.9, "fvc": 3.6, "flow": np.array([]),
+                                    "volume": np.array([])})
+    obs, alerts, _ = run(observer, [r], 4.0, tick=False)
+    got = {o.signal: o for o in obs if o.signal in ("fev1", "fvc", "fev1_fvc")}
+    assert got["fev1"].predicted == pytest.approx(spiro["fev1_l"])
+    assert got["fev1_fvc"].predicted == pytest.approx(spiro["fev1_fvc"])
+    assert got["fev1_fvc"].residual == pytest.approx(1.9 / 3.6 - spiro["fev1_fvc"])
+    assert got["fvc"].status == MEASURED and got["fvc"].t_pred == 2.0
+    assert spiro["fev1_fvc"] < 0.75                   # healthy 0.84: the airway obstruction
+    assert math.isnan(Observer().on_reading(r)[0][0].predicted)    # without it: none
+
+
 def test_held_at_once_by_default():
     observer = Observer()
     feed_window(observer, ClosedLoop())               # twin at [0, 1) s

@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from .actuator import BOOST, FORCED
-from .loop import Trace
+from .loop import ClosedLoop, Trace
 
 TPSS_UNITS = {
     "heart_rate_bpm": "beats/min", "respiratory_rate_per_min": "breaths/min",
@@ -64,6 +64,13 @@ def tpss(trace: Trace, last: float = 200.0) -> dict:
 
 SPIROMETRY_UNITS = {"fvc_l": "L", "fev1_l": "L", "fev1_fvc": "1", "pefr_l_s": "L/s",
                     "tlc_l": "L", "rv_l": "L", "frc_l": "L"}
+
+
+def simulated_spirometry(params, progress=None) -> dict:
+    """:func:`spirometry` of the twin with ``params`` doing the manoeuvre of
+    :func:`~copd_twin.model.scenario.spirometry_test` (about 1 s)."""
+    from .scenario import spirometry_test
+    return spirometry(ClosedLoop(params, spirometry_test()).run(progress=progress))
 
 
 def spirometry(trace: Trace) -> dict:

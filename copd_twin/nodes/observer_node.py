@@ -50,7 +50,7 @@ class ObserverNode(TwinNode):
         qos = declare_string(self, "qos", "reliable",
                              "measurement subscriptions: reliable | best_effort")
         preset = declare_string(self, "preset", "healthy",
-                                "model preset or YAML (the saturation curve's parameters)")
+                                "model preset or YAML (saturation curve; the twin's spirometry)")
         tick = declare_double(self, "tick_period", 0.2,
                               "wall s between stale / missing stream checks", (0.01, 10.0))
         self.exit_with_twin = declare(self, "exit_with_twin", False,
@@ -59,7 +59,12 @@ class ObserverNode(TwinNode):
         if qos not in ("reliable", "best_effort"):
             raise ConfigError(f"parameter qos: reliable or best_effort, got {qos!r}")
         self.config = load_config(path or None)
-        self.observer = Observer(self.config, load_params(preset or None).blood)
+        params = load_params(preset or None)
+        spirometry = None
+        if self.config["observer"].get("predict_spirometry", True):
+            from ..model.analysis import simulated_spirometry     # ~1 s, once
+            spirometry = simulated_spirometry(params)
+        self.observer = Observer(self.config, params.blood, spirometry)
         self._prev_snapshot = None
         qos_in = ros.QOS_MEASURED if qos == "reliable" else ros.QOS_MEASURED_BEST_EFFORT
 

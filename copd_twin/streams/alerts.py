@@ -108,6 +108,9 @@ def load_config(path: str | Path | None = None) -> dict:
     for key in ("p_pa_mean_window", "horizon", "diagnostics_period"):
         if key in observer and not _positive(observer[key]):
             raise ConfigError(f"{where}: observer.{key} must be a positive number")
+    for key in ("publish_predictions", "predict_spirometry"):
+        if not isinstance(observer.get(key, True), bool):
+            raise ConfigError(f"{where}: observer.{key} must be true or false")
     wait = observer.get("max_wait", 0.0)
     if isinstance(wait, bool) or not isinstance(wait, (int, float)) or not (
             math.isfinite(wait) and wait >= 0):

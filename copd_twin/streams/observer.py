@@ -27,8 +27,8 @@ import numpy as np
 from ..model.params import Blood
 from .alerts import AlertEngine, load_config
 from .predict import PREDICTABLE, TwinPredictor
-from .readings import Reading, check_reading
-from .spec import DEVICES, SIGNALS, with_overrides
+from .readings import Reading, RunningMean, check_reading
+from .spec import DEVICES, SIGNALS, WAVEFORM_MEANS, with_overrides
 from .validate import Validator
 
 MEASURED, HELD, PREDICTION = 0, 1, 2      # Observation.msg status
@@ -48,12 +48,19 @@ class Obs:
 
 
 class Observer:
-    def __init__(self, config: dict | None = None, blood: Blood | None = None):
+    """``spirometry``: the twin's own (:func:`~copd_twin.model.analysis.simulated_spirometry`)
+    for the FEV1, FVC and FEV1/FVC predictions (NaN without it)."""
+
+    def __init__(self, config: dict | None = None, blood: Blood | None = None,
+                 spirometry: dict | None = None):
         self.config = config if config is not None else load_config()
         obs = self.config.get("observer", {})
         self.validator = Validator(with_overrides(self.config.get("zero_means_missing")))
+        window = float(obs.get("p_pa_mean_window", 5.0))
         self.predictor = TwinPredictor(blood, horizon=float(obs.get("horizon", 60.0)),
-                                       p_pa_mean_window=float(obs.get("p_pa_mean_window", 5.0)))
+                                       p_pa_mean_window=window, spirometry=spirometry)
+        # the measured mean over the same window as the predicted one
+        self.means = {w: RunningMean(window) for w in WAVEFORM_MEANS}
         self.alerts = AlertEngine(self.config.get("rules", []), self.config.get("streams"))
         self.publish_predictions = bool(obs.get("publish_predictions", True))
         self.max_wait = float(obs.get("max_wait", 0.0))
@@ -101,6 +108,7 @@ class Observer:
             if ok.size:
                 i = ok[-1]
                 samples.append((signal, reading.t + i * reading.sample_period, float(arr[i])))
+                samples += self._waveform_mean(signal, reading, ok, arr, samples, clock)
         samples += [(name, reading.t, v) for name, v in checked.derived.items()]
         for signal, t, v in samples:
             self.last_valid[signal] = max(t, self.last_valid.get(signal, -math.inf))
@@ -111,6 +119,17 @@ class Observer:
             else:
                 self.pending.append((signal, t, v, reading.source, wall))
         return obs + self.flush(wall), alerts
+
+    def _waveform_mean(self, signal, reading, ok, arr, samples, clock) -> list:
+        """The mean signal (P_pa mean) from the waveform, unless the reading has one."""
+        mean_signal = WAVEFORM_MEANS.get(signal)
+        if mean_signal is None or any(s[0] == mean_signal for s in samples):
+            return []
+        got = self.means[signal].add(reading.t + ok * reading.sample_period, arr[ok])
+        if got is None:
+            return []
+        c = self.validator.check(mean_signal, got[0], got[1], clock=clock)
+        return [(mean_signal, got[0], float(c.values[0]))] if c.ok[0] else []
 
     def _observe(self, signal: str, t: float, v: float, source: str, status: int) -> Obs:
         pred, tp = self.predictor.predict(signal, t)

@@ -21,8 +21,9 @@ ph                 -log10 of the [H+] that puts that bicarbonate in equilibrium 
                    (the model's own chemistry, gas_laws.hco3_equilibrium solved for h)
 p_pa, p_pa_mean    P_pa(t); its mean over the ``p_pa_mean_window`` seconds before t
 fio2               the inspired O2 fraction the process used
-fev1, fvc,         none in quiet breathing (NaN): the twin's spirometry is a separate
-fev1_fvc           manoeuvre (``copd-twin spirometry``)
+fev1, fvc,         the twin's own forced manoeuvre with its parameters (``spirometry``, from
+fev1_fvc           :func:`~copd_twin.model.analysis.simulated_spirometry`): a property of the
+                   patient model, not of time (NaN without it)
 =================  ==========================================================================
 
 A prediction is returned with the time of the twin sample it comes from: when the twin has
@@ -51,6 +52,8 @@ PREDICTABLE = ("spo2", "pulse_rate", "heart_rate", "etco2", "respiratory_rate", 
 # the blocks whose windows a prediction comes from (default: the process)
 SOURCE = {"pulse_rate": ("actuator",), "heart_rate": ("actuator",), "hco3": ("blood_gases",),
           "ph": ("blood_gases", "process")}
+# signal -> key of model.analysis.spirometry: predicted at any time, from the model's manoeuvre
+SPIROMETRY = {"fev1": "fev1_l", "fvc": "fvc_l", "fev1_fvc": "fev1_fvc"}
 RR_BREATHS = 4           # breath intervals averaged for the respiratory rate
 MAX_BREATHS = 64         # breath onsets remembered
 
@@ -127,8 +130,10 @@ class TwinPredictor:
     """Predictions of the measured signals from the twin's monitor windows."""
 
     def __init__(self, blood: Blood | None = None, horizon: float = 60.0,
-                 p_pa_mean_window: float = 5.0):
+                 p_pa_mean_window: float = 5.0, spirometry: dict | None = None):
         self.blood = blood or Blood()
+        self.spirometry = {s: float(spirometry[k]) for s, k in SPIROMETRY.items()} \
+            if spirometry else {}
         self.p_pa_mean_window = p_pa_mean_window
         self.windows = {b: _Windows(names, horizon) for b, names in SERIES.items()}
         self.onsets = collections.deque(maxlen=MAX_BREATHS)   # (t, etco2, V_A at onset)
@@ -173,12 +178,16 @@ class TwinPredictor:
 
     def reaches(self, signal: str, t: float) -> bool:
         """Whether the twin's series that ``signal`` is predicted from cover time ``t``."""
+        if signal in SPIROMETRY:
+            return True
         return all(bool(w.t0) and w.first_time <= t < w.end      # the windows are [t_k, t_k+1)
                    for w in (self.windows[b] for b in SOURCE.get(signal, ("process",))))
 
     def predict(self, signal: str, t: float) -> tuple:
         """(predicted value, time of the twin sample it is from); (NaN, NaN) if none."""
         p = self.windows["process"]
+        if signal in SPIROMETRY:
+            return self.spirometry.get(signal, math.nan), t
         if signal == "spo2":
             v, tp = p.at("p_O2_Sa", t)
             return (100.0 * mwc_saturation(v, self.blood) if math.isfinite(v) else v), tp

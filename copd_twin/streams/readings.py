@@ -9,6 +9,7 @@ the reading with every rejected value replaced by NaN, the messages' "not measur
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import math
 
@@ -133,3 +134,37 @@ def _waveform_runs(checked, rows_used: np.ndarray):
         yield int(rows_used[run[0]]), float(t[run[0]]), float(period if run.size > 1 else 0.0), \
             v[run].copy()
         i = j
+
+
+class RunningMean:
+    """Mean of a waveform's accepted samples over the last ``window`` seconds (the mean P_pa of
+    a catheter that sends only the pressure waveform), once they cover at least ``coverage``
+    of the window (a dropout gives no mean rather than a biased one); at most one value per
+    ``every`` seconds of sample time."""
+
+    def __init__(self, window: float, coverage: float = 0.8, every: float = 1.0):
+        self.window, self.coverage, self.every = window, coverage, every
+        self.samples = collections.deque()          # (t, v), time order
+        self.t_emitted = -math.inf
+
+    def add(self, t: np.ndarray, v: np.ndarray) -> tuple:
+        """Add samples (later ones than the last only); return (t_last, mean) or None."""
+        for ti, vi in zip(np.asarray(t, dtype=float), np.asarray(v, dtype=float)):
+            if math.isfinite(ti) and math.isfinite(vi) and \
+                    (not self.samples or ti > self.samples[-1][0]):
+                self.samples.append((float(ti), float(vi)))
+        if not self.samples:
+            return None
+        t_last = self.samples[-1][0]
+        while self.samples[0][0] < t_last - self.window:
+            self.samples.popleft()
+        if len(self.samples) < 2 or t_last - self.t_emitted < self.every:
+            return None
+        times = np.fromiter((s[0] for s in self.samples), float, len(self.samples))
+        step = float(np.median(np.diff(times)))
+        covered = np.sum(np.minimum(np.diff(times), 2.0 * step)) + step
+        if covered < self.coverage * self.window - 0.5 * step:
+            return None
+        self.t_emitted = t_last
+        return t_last, float(np.mean([s[1] for s in self.samples]))
+

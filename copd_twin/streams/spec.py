@@ -174,6 +174,8 @@ DEVICES = {d.name: d for d in (
 # signal -> (device, field); fev1_fvc is derived, it has no field of its own
 SIGNAL_DEVICE = {sig: (d.name, f) for d in DEVICES.values() for f, sig in d.scalars + d.waveforms}
 DERIVED = {"fev1_fvc": ("fev1", "fvc")}
+# waveform signal -> the mean signal the observer derives from it when a device sends no mean
+WAVEFORM_MEANS = {"p_pa": "p_pa_mean"}
 
 # Names a recording may use for a signal (WFDB channel names of PhysioNet databases, common
 # CSV headers); matched case-insensitively. A signal's own name always matches.
