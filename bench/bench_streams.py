@@ -4,7 +4,7 @@ reading / per twin window without ROS.
 
     .venv/bin/python bench/bench_streams.py [--seconds 20] [--hz 20] [--json]
 
-Starts ``copd-twin launch --mode realtime`` and the observer node in a namespace of their own
+Starts ``copd-twin launch --mode realtime --observe`` in a namespace of its own
 (a private ROS_DOMAIN_ID, discovery on this machine), waits until the twin runs, then publishes
 ``measured/pulse_oximetry`` at ``--hz`` (stamped with the twin's current sim time) and times each
 one until its ``observer/spo2`` Observation arrives (wall clock, same process). The requirement
@@ -171,6 +171,9 @@ def main(argv=None) -> int:
     p.add_argument("--hz", type=float, default=20.0, help="measurements per second")
     p.add_argument("--no-twin", action="store_true",
                    help="the observer alone (no twin): the messaging part of the latency")
+    p.add_argument("--bystander", action="store_true",
+                   help="start the observer by hand beside the twin (normal priority) instead "
+                        "of with launch --observe")
     p.add_argument("--json", action="store_true")
     args = p.parse_args(argv)
 
@@ -182,11 +185,15 @@ def main(argv=None) -> int:
            "ROS_DOMAIN_ID": domain, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
     duration = args.seconds + 40.0
-    procs = [start(["-m", "copd_twin.nodes.observer_node", "--ros-args", "-r", f"__ns:=/{ns}",
-                    "-r", f"/clock:=/{ns}/clock"], env)]
-    if not args.no_twin:
+    if args.no_twin or args.bystander:     # the observer by hand, at normal priority
+        procs = [start(["-m", "copd_twin.nodes.observer_node", "--ros-args", "-r",
+                        f"__ns:=/{ns}", "-r", f"/clock:=/{ns}/clock"], env)]
+    else:
+        procs = []
+    if not args.no_twin:                   # as a user runs it: launch --observe
         procs.append(start(["-m", "copd_twin.launch", "--mode", "realtime", "--duration",
-                            str(duration), "--namespace", ns, "--no-viz"], env))
+                            str(duration), "--namespace", ns, "--no-viz",
+                            *([] if args.bystander else ["--observe"])], env))
     load = os.getloadavg()[0]
     probe = []
     try:
