@@ -280,6 +280,44 @@ def test_measurements_observations_and_alerts_are_logged(tmp_path):
     assert data["/events/alerts"][0] == 1
 
 
+def test_a_stale_block_is_marked_in_the_control_loop_graph(tmp_path):
+    """The coordinator's ``stale`` diagnostic (realtime: a block missing) turns that block's
+    graph node red with 'STALE: no output' at once, and back when it returns."""
+    from types import SimpleNamespace as NS
+    from copd_twin.viz import messages
+    from copd_twin.viz.logger import NODES, STALE_COLOR
+    path = tmp_path / "stale.rrd"
+    rec = rr.RecordingStream("copd_twin")
+    rec.save(str(path))
+    log = TwinLogger(rec)
+    log_loop(log, ClosedLoop(), 3.0)
+
+    def clock_status(stale, level):
+        return NS(status=[NS(name="/clock", level=level, message="m " + stale,
+                             values=[NS(key="stale", value=stale), NS(key="mode", value="x")])])
+    for t, stale, level in ((3.2, "controller", 1), (3.4, "controller", 1), (5.0, "", 0)):
+        messages.dispatch(log, "diagnostics", "diagnostics", clock_status(stale, level), t,
+                          messages.stream_units())
+    log.close()
+    rr.disconnect(recording=rec)
+    rows = []
+    for c in RrdReader(str(path)).stream():
+        if c.entity_path == "/control_loop" and not c.is_static:
+            b = c.to_record_batch()
+            ts = b.column("sim_time").cast("int64").to_numpy() * 1e-9
+            labels = b.column("GraphNodes:labels").to_pylist()
+            colors = b.column("GraphNodes:colors").to_pylist()
+            rows += list(zip(ts, labels, colors))
+    rows.sort(key=lambda r: r[0])
+    assert [round(r[0], 3) for r in rows[-3:]] == [2.999, 3.2, 5.0]     # 3.4: no change
+    i = NODES.index("controller")
+    stale_row, back_row = rows[-2], rows[-1]
+    assert "STALE" in stale_row[1][i] and not any("STALE" in x for x in back_row[1])
+    rgba = STALE_COLOR[0] << 24 | STALE_COLOR[1] << 16 | STALE_COLOR[2] << 8 | 255
+    assert stale_row[2][i] == rgba and back_row[2][i] != rgba
+    assert sum("STALE" in x for x in stale_row[1]) == 1
+
+
 def test_topics_are_classified_in_a_namespace():
     from copd_twin.viz.messages import classify
     assert classify("/p1/blood_gases", "p1") == ("signal", "blood_gases")

@@ -44,6 +44,8 @@ QUEUE_WINDOWS = 32       # windows a threaded log_loop may run ahead of its logg
 
 # control-loop graph: node positions as in the diagram of copd_twin.model.signals
 NODES = ("process", "sensor", "controller", "actuator")
+NODE_COLOR = (90, 140, 200)           # graph node of a block that delivers
+STALE_COLOR = (220, 50, 50)           # ... of a block reported missing (outputs stale)
 NODE_POSITIONS = ((0.0, 0.0), (260.0, 0.0), (520.0, 0.0), (260.0, 160.0))
 # per-window summaries (graph labels, alerts, trends): {source: ((key, series, reducer), ...)}
 def _MEAN(a):
@@ -153,6 +155,7 @@ class TwinLogger:
         self._repeating = set()        # sources in a run of repeated windows
         self._static_sent = False
         self._diagnostics = {}         # status name -> (level, message) last logged
+        self._stale = frozenset()      # blocks the coordinator reports missing (outputs stale)
         self._states = {}              # node -> handshake state last logged
         self._clock_last = None        # (sim, wall) of the last real-time factor
         self._styled = set()           # measured paths with their static style sent
@@ -381,7 +384,19 @@ class TwinLogger:
             f"controller\nR_p max {f(c, 'r_p_max', '.2f')}\nHR {f(c, 'heart_rate', '.0f')}/min",
             f"actuator\nP_L {f(a, 'p_l_min', '.1f')}..{f(a, 'p_l_max', '.1f')} mmHg",
         ]
-        self._row(CONTROL_LOOP, t, labels, kind="graph")
+        labels = [label + ("\nSTALE: no output" if node in self._stale else "")
+                  for node, label in zip(NODES, labels)]
+        colors = [STALE_COLOR if node in self._stale else NODE_COLOR for node in NODES]
+        self._row(CONTROL_LOOP, t, (labels, colors), kind="graph")
+
+    def mark_stale(self, t: float, blocks) -> None:
+        """The blocks whose outputs are stale at sim time t (the coordinator's ``stale``
+        diagnostic in realtime mode): their graph nodes turn red and say so until they are
+        back. The labels are re-logged now: a stale block's windows do not come."""
+        blocks = frozenset(b for b in blocks if b in NODES)
+        if blocks != self._stale:
+            self._stale = blocks
+            self._graph(t)
 
     def _row(self, path, t, value, kind="scalars"):
         entry = self._rows.get(path)
@@ -480,7 +495,8 @@ class TwinLogger:
                 cols = rr.LineStrips2D.columns(strips=values)
             elif kind == "graph":
                 cols = rr.GraphNodes.columns(node_ids=list(NODES) * len(values),
-                                             labels=[x for v in values for x in v]) \
+                                             labels=[x for v in values for x in v[0]],
+                                             colors=[c for v in values for c in v[1]]) \
                     .partition([len(NODES)] * len(values))
             else:
                 cols = rr.TextLog.columns(text=[v[0] for v in values],

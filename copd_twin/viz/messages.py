@@ -100,6 +100,10 @@ def log_diagnostics(log, msg, t: float) -> None:
     """A diagnostic_msgs/DiagnosticArray at sim time ``t`` (its header stamp may be wall time:
     the coordinator runs on the wall clock); only changes of each status are logged."""
     log.log_diagnostics(t, [(s.name, _level(s.level), s.message) for s in msg.status])
+    for s in msg.status:              # the coordinator's: which blocks' outputs are stale
+        stale = next((kv.value for kv in s.values if kv.key == "stale"), None)
+        if stale is not None:
+            log.mark_stale(t, [b for b in str(stale).split(",") if b])
 
 
 def log_status(log, msg, t: float) -> None:
