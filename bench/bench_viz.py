@@ -15,6 +15,7 @@ processes (launcher, nodes, viewer server). Target (issue): viz costs at most 10
 speed.
 
     .venv/bin/python bench/bench_viz.py [--sim 120] [--repeat 3] [--skip-distributed]
+                                        [--skip-in-process]
 """
 
 import argparse
@@ -115,17 +116,19 @@ def main() -> int:
     ap.add_argument("--sim-in-process", type=float, default=200.0)
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--skip-distributed", action="store_true")
+    ap.add_argument("--skip-in-process", action="store_true")
     args = ap.parse_args()
     ok = True
-    ClosedLoop().run(5.0, record=False)                       # load the numba kernels
-    in_process(5.0, "file")                                   # and rerun's lazy imports
-    runs = {"none": [], "file": [], "memory": [], "file-serial": []}
-    for _ in range(args.repeat):
-        for sink in runs:
-            runs[sink].append(in_process(args.sim_in_process, sink))
-    serial = {"none": runs["none"], "file-serial": runs.pop("file-serial")}
-    ok &= compare(f"in-process loop, {args.sim_in_process:g} s", runs)
-    compare("  (for reference, logging in the loop's own thread)", serial)
+    if not args.skip_in_process:
+        ClosedLoop().run(5.0, record=False)                   # load the numba kernels
+        in_process(5.0, "file")                               # and rerun's lazy imports
+        runs = {"none": [], "file": [], "memory": [], "file-serial": []}
+        for _ in range(args.repeat):
+            for sink in runs:
+                runs[sink].append(in_process(args.sim_in_process, sink))
+        serial = {"none": runs["none"], "file-serial": runs.pop("file-serial")}
+        ok &= compare(f"in-process loop, {args.sim_in_process:g} s", runs)
+        compare("  (for reference, logging in the loop's own thread)", serial)
     if not args.skip_distributed:
         runs = {"none": [], "serve": [], "file": []}
         cpu = {k: [] for k in runs}
