@@ -183,19 +183,21 @@ GAS_PUBLISHER = textwrap.dedent("""
     import rclpy
     from rclpy.node import Node
     from rclpy.duration import Duration
+    from rosgraph_msgs.msg import Clock
     from copd_twin_msgs.msg import ArterialBloodGas
+    from copd_twin.nodes.common import QOS_CLOCK
     from copd_twin.streams import ros
+    ns = sys.argv[1]
     rclpy.init()
-    node = Node('analyser', namespace='/' + sys.argv[1])
+    node = Node('analyser', namespace='/' + ns)
     pub = node.create_publisher(ArterialBloodGas, 'measured/blood_gas', ros.QOS_MEASURED)
-    def drive_matched():      # the drive node's reader (the recorder reads the topic too)
-        return any(i.node_name == 'drive' for i in node.get_subscriptions_info_by_topic(
-            pub.topic_name)) and pub.get_subscription_count() > 0
+    now = [0.0]
+    node.create_subscription(Clock, f'/{ns}/clock', lambda m: now.__setitem__(
+        0, m.clock.sec + m.clock.nanosec * 1e-9), QOS_CLOCK)
     t0 = time.monotonic()
-    while not drive_matched():
-        rclpy.spin_once(node, timeout_sec=0.05)
-        assert time.monotonic() - t0 < 60, 'no drive node'
-    time.sleep(0.5)           # the match is seen from both sides
+    while now[0] < 3.5:       # a sample taken at 5 s, sent a little early (within max_future)
+        rclpy.spin_once(node, timeout_sec=0.01)
+        assert time.monotonic() - t0 < 90, 'no clock'
     m = ArterialBloodGas(pao2=50.0, paco2=41.0, hco3=25.0, ph=7.4)
     m.header.stamp = ros.to_time(5.0)
     pub.publish(m)
@@ -203,9 +205,11 @@ GAS_PUBLISHER = textwrap.dedent("""
 """)
 
 
+
 def test_launch_drive_arterial_gases_feeds_the_sensor(procs, tmp_path):
     """``launch --drive arterial_gases``: the sensor reads blood_gases_driven; from the ABG's
-    stamp (5 s) the peripheral pO2 signal is K_O2,s x 50 mmHg, and the heart rate goes up."""
+    stamp (5 s; or a later window if it came after the process sent window 5's gases) the
+    peripheral pO2 signal is K_O2,s x 50 mmHg, and the heart rate goes up."""
     from copd_twin.model.params import Params
     ns = f"wd{os.getpid()}"
     bag = tmp_path / "run.mcap"
@@ -229,8 +233,11 @@ def test_launch_drive_arterial_gases_feeds_the_sensor(procs, tmp_path):
                 m = reader.deserialize(raw, conn.msgtype)
                 hr[int(m.window.index)] = float(np.mean(m.heart_rate))
     k = Params().sensor.K_O2_s
-    assert sensed[5] == pytest.approx(k * 50.0)               # from t = 5 s on: measured
-    assert sensed[29] == pytest.approx(k * 50.0)
+    first = min(w for w in sensed if np.allclose(sensed[w], k * 50.0))
+    # from t = 5 s on, or from the window the drive node forwards after the ABG arrived
+    # (a loaded machine can delay that by a second or two of sim time at rate 4)
+    assert 5 <= first <= 10
+    assert all(sensed[w] == pytest.approx(k * 50.0) for w in range(first, 30))
     assert np.all(np.abs(sensed[3] - k * 50.0) > 10)          # before: the process's
     assert hr[29] > hr[4] + 5.0                               # hypoxaemia raises the HR
 

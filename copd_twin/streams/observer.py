@@ -102,13 +102,15 @@ class Observer:
             v = checked.values.get(field, math.nan)
             if math.isfinite(v):
                 samples.append((signal, reading.t, v))
+        # a lone sample may come with no usable period (validation accepts it at t)
+        period = reading.sample_period if math.isfinite(reading.sample_period) else 0.0
         for field, signal in dev.waveforms:
             arr = np.asarray(checked.values.get(field, ()), dtype=float)
             ok = np.flatnonzero(np.isfinite(arr))
             if ok.size:
-                i = ok[-1]
-                samples.append((signal, reading.t + i * reading.sample_period, float(arr[i])))
-                samples += self._waveform_mean(signal, reading, ok, arr, samples, clock)
+                times = reading.t + ok * period
+                samples.append((signal, float(times[-1]), float(arr[ok[-1]])))
+                samples += self._waveform_mean(signal, times, arr[ok], samples, clock)
         samples += [(name, reading.t, v) for name, v in checked.derived.items()]
         for signal, t, v in samples:
             self.last_valid[signal] = max(t, self.last_valid.get(signal, -math.inf))
@@ -120,12 +122,12 @@ class Observer:
                 self.pending.append((signal, t, v, reading.source, wall))
         return obs + self.flush(wall), alerts
 
-    def _waveform_mean(self, signal, reading, ok, arr, samples, clock) -> list:
+    def _waveform_mean(self, signal, times, values, samples, clock) -> list:
         """The mean signal (P_pa mean) from the waveform, unless the reading has one."""
         mean_signal = WAVEFORM_MEANS.get(signal)
         if mean_signal is None or any(s[0] == mean_signal for s in samples):
             return []
-        got = self.means[signal].add(reading.t + ok * reading.sample_period, arr[ok])
+        got = self.means[signal].add(times, values)
         if got is None:
             return []
         c = self.validator.check(mean_signal, got[0], got[1], clock=clock)
