@@ -231,12 +231,12 @@ def viz_available() -> bool:
 
 # --- running the processes --------------------------------------------------------------------
 # The coordinator paces /clock in realtime mode: on a busy machine it goes first, then the
-# observer (its measurement -> residual latency is a requirement); the viz node goes last, so
-# that watching the twin does not slow it (bench/bench_viz.py). Raising a priority needs root
-# or CAP_SYS_NICE; where it is refused the node runs at the normal one. (SCHED_FIFO was tried:
+# observer (its measurement -> residual latency is a requirement); the viz node lowers its own
+# priority (its parameter nice). Raising a priority needs root or CAP_SYS_NICE; where it is
+# refused the node runs at the normal one. (SCHED_FIFO was tried:
 # no gain on the 2-core VMs, whose stalls of a sleeping process, 10 ms p99, ~100 ms max, come
 # from below the guest's scheduler.)
-NICENESS = {"clock": -10, "observer": -5, "viz": 10}
+NICENESS = {"clock": -10, "observer": -5}
 
 
 def _die_with_parent():

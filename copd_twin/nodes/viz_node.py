@@ -7,7 +7,7 @@ signals and every ``<block>/monitor`` (QoS as the writers: reliable, KEEP_ALL), 
 writes them: reliable, transient local). Windows are decoded from their CDR bytes
 (:mod:`copd_twin.viz.cdr`) and everything is handed to
 :class:`copd_twin.viz.logger.TwinLogger` (no Rerun calls here); it buffers windows and a
-wall-time timer flushes them. The node runs at nice 10 (parameter ``nice``).
+wall-time timer flushes them. The node runs at nice 19 (parameter ``nice``).
 
 Parameters: ``rerun_connect`` (gRPC URL of a running viewer or server, e.g. the one
 ``copd-twin launch`` starts on 127.0.0.1), ``rerun_save`` (an .rrd file), ``serve`` (start a
@@ -34,8 +34,10 @@ from .common import (CLOCK_TOPIC, DIAGNOSTICS_TOPIC, QOS_CLOCK, QOS_DIAGNOSTICS,
 from .parameters import declare, declare_double, declare_string
 
 DRAIN_TIMEOUT = 10.0      # s (wall) after 'done' to work off the windows still queued
-NICE = 10                 # the viz runs below the twin's priority: a busy machine slows the view,
-                          # not the twin (the windows queue up and are logged when there is time)
+NICE = 19                 # the viz runs at the lowest priority: a busy machine slows the view, not
+                          # the twin (the windows queue up and are logged when there is time);
+                          # lockstep cost 9.4 % best / 6.7 % median at 19, 18.5 / 10.2 at 10
+                          # (bench/bench_viz.py)
 QOS_ANY = QoSProfile(depth=100, reliability=ReliabilityPolicy.BEST_EFFORT,
                      history=HistoryPolicy.KEEP_LAST)
 
