@@ -9,12 +9,13 @@ There is no ros2 launch with the PyPI wheels, so this is a small launcher of its
 - ``--namespace NS`` puts the whole twin, its ``/clock`` included, under ``/NS``
   (``-r __ns:=/NS -r /clock:=/NS/clock``): twins side by side do not hear each other;
 - prefixes every line a node prints with ``[node]``;
-- supervises the nodes: a block or the recorder that dies (any exit but 0 and 2, e.g.
-  kill -9) is started again after a back-off of 0.5, 1, 2, ... s, at most ``--max-restarts``
+- supervises the nodes: a block, the recorder or the viz node that dies (any exit but 0
+  and 2, e.g. kill -9) is started again after a back-off of 0.5, 1, 2, ... s, at most ``--max-restarts``
   times per node (then the launcher gives up); the restarted block continues from its
   checkpoint in the run directory (``<run dir>/checkpoints``, see
   :mod:`copd_twin.nodes.checkpoint`) while the coordinator holds the clock (lockstep) and the
-  twin re-sends what it needs; the recorder continues in a new segment ``FILE.N.mcap``
+  twin re-sends what it needs; the recorder continues in a new segment ``FILE.N.mcap``, the viz
+  node in the same Rerun recording (and ``FILE.N.rrd`` with ``--rerun-save``)
   (docs/reliability.md);
 - ``--drive fio2,arterial_gases`` (or a streams YAML) adds the drive node: measured inputs in
   place of simulated ones (the process reads ``drive/fio2``; the sensor ``blood_gases_driven``);
@@ -39,6 +40,7 @@ import sys
 import tempfile
 import threading
 import time
+import uuid
 from pathlib import Path
 
 import yaml
@@ -51,8 +53,9 @@ END_GRACE = 30.0           # s the other nodes may take to exit once the coordin
 START_TIMEOUT = 120.0      # s (wall) the coordinator waits for the participants
 MAX_RESTARTS = 3           # restarts per node by default
 BACKOFF = 0.5              # s before the first restart, doubled for each further one
-RESTARTABLE = (*BLOCKS, "recorder")   # blocks resume from their checkpoint; the recorder
-                                       # starts a new file segment (segment_path)
+RESTARTABLE = (*BLOCKS, "recorder", "viz")   # blocks resume from their checkpoint; the
+                                              # recorder and the viz start a new file segment
+SEGMENTED = {"recorder": "path", "viz": "rerun_save"}   # node -> parameter of its output file
 
 
 def segment_path(path: str, n: int) -> str:
@@ -193,8 +196,8 @@ def node_parameters(args, settings: dict, participants: list, checkpoint_dir=Non
                     "participants": participants, "start_timeout": START_TIMEOUT}
     if args.record:
         out["recorder"] = {"path": str(Path(args.record).resolve())}
-    if "viz" in participants:
-        out["viz"] = dict(block)
+    if "viz" in participants:           # one recording id: a restarted viz continues it
+        out["viz"] = dict(block, recording_id=str(uuid.uuid4()))
     if "observer" in participants:
         out["observer"] = {"config": args.observe or "", "preset": args.preset,
                            "exit_with_twin": True}
@@ -368,15 +371,15 @@ def run_launch(args) -> int:
                     del restart_at[i]
                     old = children[i]
                     cmd = old.cmd
-                    if old.name == "recorder":        # a new segment, never the old file
-                        seg = dict(params["recorder"],
-                                   path=segment_path(params["recorder"]["path"],
-                                                     old.restarts + 1))
-                        pfile = run_dir / f"recorder.{old.restarts + 1}.yaml"
+                    key = SEGMENTED.get(old.name)
+                    if key and params[old.name].get(key):    # a new segment, never the old file
+                        seg = dict(params[old.name])
+                        seg[key] = segment_path(seg[key], old.restarts + 1)
+                        pfile = run_dir / f"{old.name}.{old.restarts + 1}.yaml"
                         pfile.write_text(yaml.safe_dump({"/**": {"ros__parameters": seg}}))
                         cmd = [*cmd, "--params-file", str(pfile)]
-                        print(f"copd-twin launch: recording continues in {seg['path']}",
-                              flush=True)
+                        what = "recording" if old.name == "recorder" else "the Rerun recording"
+                        print(f"copd-twin launch: {what} continues in {seg[key]}", flush=True)
                     children[i] = Child(old.name, old.label, cmd, lock, old.restarts + 1)
                     print(f"copd-twin launch: restarted {old.label} (restart "
                           f"{old.restarts + 1} of {args.max_restarts})", flush=True)

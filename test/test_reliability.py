@@ -268,6 +268,42 @@ def test_kill9_of_the_recorder_leaves_a_readable_file_and_recording_goes_on(ros_
           f'(gap of {first - k_part} windows = the restart)')
 
 
+@pytest.mark.filterwarnings("ignore:RRD file has no footer")     # the crashed segment
+def test_kill9_of_the_viz_restarts_it_into_the_same_recording(ros_env, tmp_path):
+    """The viz node is supervised like the recorder: the twin runs on, the restarted viz
+    logs into the same Rerun recording (one id per launch) and, with --rerun-save, into a new
+    file segment; the crashed segment stays readable."""
+    pytest.importorskip('rerun')
+    from rerun.chunk import RrdReader
+    from test_viz import read_rrd
+    rrd = tmp_path / 'live.rrd'
+    n = 40
+    proc = subprocess.Popen([COPD_TWIN, 'launch', '--duration', str(n), '--mode', 'realtime',
+                             '--rate', '4', '--rerun-save', str(rrd), '--no-viewer'],
+                            env=ros_env, cwd=REPO_ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, stdin=subprocess.DEVNULL)
+    lines = []
+    try:
+        lines += wait_for_line(proc, r'running \d+ windows', 60)
+        time.sleep(2.0)
+        os.kill(node_pid(proc.pid, 'viz'), signal.SIGKILL)
+        lines += wait_for_line(proc, r'restarted viz', 30)
+    finally:
+        out = finish(proc, lines)
+    assert proc.returncode == 0, out
+    assert 'viz died (exit status killed by SIGKILL); restarting in 0.5 s' in out, out
+    assert f'the Rerun recording continues in {tmp_path}/live.1.rrd' in out, out
+    ids = {str(r.recording_id) for f in (rrd, tmp_path / 'live.1.rrd')
+           for r in RrdReader(str(f)).recordings()}
+    assert len(ids) == 1, ids
+    before, _ = read_rrd(rrd)                        # up to the viz's last flush
+    after, _ = read_rrd(tmp_path / 'live.1.rrd')
+    path = '/process/circulation/systemic_pressure'
+    assert before[path][1] == pytest.approx(0.0) and before[path][2] > 2.0
+    assert after[path][2] == pytest.approx(n - 1 / 50)    # to the end of the run
+    assert after[path][1] > before[path][1]
+
+
 # --- 5. several hosts: two network namespaces joined by a veth pair ----------------------------
 def _ip(*args):
     return subprocess.run(['ip', *args], capture_output=True, text=True, timeout=10)

@@ -89,7 +89,10 @@ class VizNode(TwinNode):
             self.get_logger().info(f"Rerun web viewer: {self.server.web_url}")
         sinks = ([rr.GrpcSink(connect)] if connect else []) + \
             ([rr.FileSink(save)] if save else [])
-        self.rec = rr.RecordingStream("copd_twin")
+        recording_id = declare_string(self, "recording_id", "", "Rerun recording id ('' = a "
+                                      "new one; the launcher sets one per run, so that a "
+                                      "restarted viz continues the same recording)")
+        self.rec = rr.RecordingStream("copd_twin", recording_id=recording_id or None)
         rr.set_sinks(*sinks, recording=self.rec)
         rr.send_blueprint(build_blueprint(live=True), recording=self.rec)
         self.log = TwinLogger(self.rec, rate_hz=rate, trend_rate_hz=trend,
