@@ -57,12 +57,14 @@ def test_replay_wfdb_into_running_twin(procs, tmp_path):
     observer = procs.start("-m", "copd_twin.nodes.observer_node", *ns_args(ns),
                            "-p", "exit_with_twin:=true", name="observer")
     wait_ready(listener, word="matched")
-    twin = procs.start("-m", "copd_twin.launch", "--duration", "110", "--mode", "realtime",
+    # the replay starts at the clock it first sees (later on a loaded machine: up to ~40 s sim
+    # at x8); its last SpO2 is 71 s after that, and stale_spo2 needs the silence after it
+    twin = procs.start("-m", "copd_twin.launch", "--duration", "150", "--mode", "realtime",
                        "--rate", "8", "--namespace", ns, "--no-viz", name="twin")
     replay = procs.start("-m", "copd_twin.nodes.replay_node", str(SHORT), "--namespace", ns,
                          "--rate", "60", "--clock", "sim", "--wait", "90", name="replay")
     assert procs.wait(replay, 150) == 0, replay.output[-3000:]
-    assert procs.wait(twin, 120) == 0, twin.output[-3000:]
+    assert procs.wait(twin, 150) == 0, twin.output[-3000:]
     assert procs.wait(observer, 30) == 0, observer.output[-3000:]
     assert procs.wait(listener, 30) == 0, listener.output[-3000:]
     got = json.loads(out.read_text())
