@@ -101,6 +101,31 @@ def spirometry_trace():
     return ClosedLoop(scenario=spirometry_test()).run()
 
 
+def test_the_manoeuvre_is_not_a_breath_in_the_trends(tmp_path):
+    """Per-breath V_T and RR of a spirometry run: the deep inspiration and forced expiration
+    are logged as an event, not as a 4 L breath."""
+    path = tmp_path / "spiro.rrd"
+    rec = rr.RecordingStream("copd_twin")
+    rec.save(str(path))
+    log = TwinLogger(rec)
+    log_loop(log, ClosedLoop(scenario=spirometry_test()), spirometry_test().duration)
+    log.close()
+    rr.disconnect(recording=rec)
+    vt, events = [], []
+    for c in RrdReader(str(path)).stream():
+        if c.is_static:
+            continue
+        b = c.to_record_batch()
+        if c.entity_path == "/" + ent.DERIVED[1].path:
+            vt += [x[0] for x in b.column("Scalars:scalars").to_pylist()]
+        elif c.entity_path == "/events/twin":
+            events += [x[0] for x in b.column("TextLog:text").to_pylist()]
+    assert len(vt) > 5 and max(vt) < 1.0, vt                 # quiet breaths ~0.5 L only
+    dropped = [e for e in events if "spirometry manoeuvre" in e]
+    # the manoeuvre, and the quiet breath it began in
+    assert 1 <= len(dropped) <= 2 and any("(3." in e or "(4." in e for e in dropped), events
+
+
 def test_streamed_spirometry_results_match_the_analysis(spirometry_trace):
     tr = spirometry_trace
     ref = spirometry(tr)

@@ -44,6 +44,7 @@ QUEUE_WINDOWS = 32       # windows a threaded log_loop may run ahead of its logg
 
 # control-loop graph: node positions as in the diagram of copd_twin.model.signals
 NODES = ("process", "sensor", "controller", "actuator")
+MANOEUVRES_KEPT = 16                  # spirometry manoeuvres remembered (their breaths dropped)
 NODE_COLOR = (90, 140, 200)           # graph node of a block that delivers
 STALE_COLOR = (220, 50, 50)           # ... of a block reported missing (outputs stale)
 NODE_POSITIONS = ((0.0, 0.0), (260.0, 0.0), (520.0, 0.0), (260.0, 160.0))
@@ -156,6 +157,7 @@ class TwinLogger:
         self._static_sent = False
         self._diagnostics = {}         # status name -> (level, message) last logged
         self._stale = frozenset()      # blocks the coordinator reports missing (outputs stale)
+        self._manoeuvres = []          # [t_start, t_end] of spirometry manoeuvres (not breaths)
         self._states = {}              # node -> handshake state last logged
         self._clock_last = None        # (sim, wall) of the last real-time factor
         self._styled = set()           # measured paths with their static style sent
@@ -333,6 +335,10 @@ class TwinLogger:
         if source == "process" and "V_A" in pos and "airflow" in pos:
             v, q = data[pos["V_A"]], data[pos["airflow"]]
             for b in self.breaths.update(t0, dt, v, q):
+                if self._in_manoeuvre(b.t - b.period, b.t):
+                    self.log_event(b.t, "twin", f"spirometry manoeuvre ({b.tidal_volume:.2f} L)"
+                                                f": not counted as a breath")
+                    continue
                 self._row(ent.DERIVED[0].path, b.t, [b.rate])
                 self._row(ent.DERIVED[1].path, b.t, [b.tidal_volume])
                 self._row(ent.DERIVED[2].path, b.t, [b.minute_ventilation])
@@ -345,7 +351,26 @@ class TwinLogger:
             self._join(k0, n, "process", t0, dt, {"V_A": v, "airflow": q})
             self._graph(t_end)
         if source == "actuator" and "spirometry_phase" in pos:
-            self._join(k0, n, "actuator", t0, dt, {"phase": data[pos["spirometry_phase"]]})
+            phase = data[pos["spirometry_phase"]]
+            self._note_manoeuvre(t0, dt, phase)
+            self._join(k0, n, "actuator", t0, dt, {"phase": phase})
+
+    def _note_manoeuvre(self, t0, dt, phase) -> None:
+        """Remember when the spirometry manoeuvre ran (phase != 0), for the breath trends.
+        The actuator's window k comes before the process's (the process consumes it), and a
+        breath is complete only at the next onset, so it is known when the breath is."""
+        idx = np.flatnonzero(np.asarray(phase) != 0)
+        if not idx.size:
+            return
+        a, b = t0 + idx[0] * dt, t0 + idx[-1] * dt
+        if self._manoeuvres and a - self._manoeuvres[-1][1] <= 1.5 * dt:
+            self._manoeuvres[-1][1] = b
+        else:
+            self._manoeuvres.append([a, b])
+            del self._manoeuvres[:-MANOEUVRES_KEPT]
+
+    def _in_manoeuvre(self, t_from: float, t_to: float) -> bool:
+        return any(a <= t_to and t_from <= b for a, b in self._manoeuvres)
 
     def _join(self, k0, n, source, t0, dt, arrays):
         """Flow-volume needs the process (V_A, airflow) and actuator (phase) of one window."""
