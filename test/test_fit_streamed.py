@@ -1,0 +1,82 @@
+"""Forced manoeuvres cut out of a streamed spirometry waveform (copd_twin.fit.streamed), and
+fitted: the stream is the twin's own 70 s protocol (quiet breathing, deep inspiration, forced
+expiration) at 100 Hz with spirometer noise, in 0.1 s messages, as a device would send it."""
+
+import functools
+
+import numpy as np
+import pytest
+
+from copd_twin.fit.spirometry import fit_spirometry
+from copd_twin.fit.streamed import ManoeuvreAssembler
+from copd_twin.fit.synthetic import SPIRO_NOISE
+from copd_twin.model.loop import simulate
+from copd_twin.model.params import Params
+from copd_twin.model.scenario import spirometry_test
+
+RATE = 100.0
+
+
+@functools.lru_cache(maxsize=None)
+def stream(alpha=0.4, seed=3):
+    """(t, flow, volume) of the whole protocol at RATE, noisy, and the forced-phase start."""
+    tr = simulate(Params().replace(lungs={"alpha": alpha}), spirometry_test())
+    step = int(round(1.0 / (RATE * tr.dt)))
+    rng = np.random.default_rng(seed)
+    t = tr.t[::step]
+    q = tr["process.airflow"][::step] + rng.normal(0, SPIRO_NOISE["flow"], t.size)
+    v = tr["process.V_A"][::step] - 1.8 + rng.normal(0, SPIRO_NOISE["volume"], t.size)
+    t_forced = tr.t[np.flatnonzero(tr["actuator.spirometry_phase"] >= 2.0)[0]]
+    return t, q, v, t_forced
+
+
+def feed(asm, t, q, v, batch=10, drop=("", "")):
+    out = []
+    for i in range(0, t.size, batch):
+        sl = slice(i, i + batch)
+        out += asm.add(t[i], 1.0 / RATE, None if drop == "flow" else q[sl],
+                       None if drop == "volume" else v[sl])
+    return out
+
+
+@pytest.mark.parametrize("drop", ["", "flow", "volume"])
+def test_one_manoeuvre_is_found_in_quiet_breathing_and_aligned(drop):
+    t, q, v, t_forced = stream()
+    asm = ManoeuvreAssembler()
+    got = feed(asm, t, q, v, drop=drop)
+    got += asm.flush(t[-1] + 5.0)               # the protocol ends in the forced expiration
+    assert len(got) == 1 and not asm.rejected
+    d = got[0]
+    start = float(d.source.rsplit(" at ", 1)[1].split()[0])
+    assert start == pytest.approx(t_forced, abs=0.05)     # the forced phase starts at TLC
+    assert d.kind == ("volume-time" if drop == "flow" else "flow-volume")
+    m = d.metrics()
+    assert 2.0 < m["fvc_l"] < 5.0
+    if "fev1_fvc" in m:
+        assert m["fev1_fvc"] < 0.75
+
+
+def test_no_manoeuvre_in_quiet_breathing_and_a_short_one_is_reported():
+    t, q, v, t_forced = stream()
+    asm = ManoeuvreAssembler()
+    quiet = t < t_forced - 5.0
+    assert feed(asm, t[quiet], q[quiet], v[quiet]) == [] and asm.flush(1e9) == []
+    asm = ManoeuvreAssembler()
+    cut = t < t_forced + 0.5                    # the stream stops 0.5 s into the expiration
+    assert feed(asm, t[cut], q[cut], v[cut]) == [] and asm.flush(t_forced + 10.0) == []
+    assert len(asm.rejected) == 1 and "at least 1 s" in asm.rejected[0][1]
+
+
+def test_device_result_completes_the_manoeuvre_and_the_fit_recovers_alpha_and_e_t():
+    """Within 5 % (the issue's acceptance for the file fits), from the flow-volume curve."""
+    t, q, v, t_forced = stream(alpha=0.4)
+    asm = ManoeuvreAssembler()
+    end = t < t_forced + 12.0
+    assert feed(asm, t[end], q[end], v[end]) == []
+    (d,) = asm.add(t[end][-1] + 0.01, 0.0, None, None, result=True)   # FEV1/FVC message
+    fit = fit_spirometry(d)
+    e = fit.result.estimates
+    assert e["lungs.alpha"].value == pytest.approx(0.4, rel=0.05)
+    assert e["lungs.E_T"].value == pytest.approx(Params().lungs.E_T, rel=0.05)
+    # V_0 (absolute volume) is not in a stream: the fit node does not push it
+    assert any("V_0" in w for w in fit.result.warnings)
