@@ -133,3 +133,72 @@ def test_fit_node_estimates_publishes_and_pushes(procs, tmp_path):
     assert st["heart_rate.H_c"]["pushed.controller"] == "ok"
     assert [n for n, _ in got["set"]] == ["heart_rate.H_c", "heart_rate.H_c"]
     assert got["set"][-1][1] == pytest.approx(last["estimates"]["heart_rate.H_c"]["value"])
+
+
+SPIROMETER = textwrap.dedent("""
+    import sys, time
+    import numpy as np
+    import rclpy
+    from rclpy.node import Node
+    from rclpy.duration import Duration
+    from copd_twin.model.loop import simulate
+    from copd_twin.model.params import Params
+    from copd_twin.model.scenario import spirometry_test
+    from copd_twin.streams import ros
+    ns, alpha = sys.argv[1], float(sys.argv[2])
+    tr = simulate(Params().replace(lungs={"alpha": alpha}), spirometry_test())
+    rng = np.random.default_rng(5)
+    t = tr.t[::10]                                           # 100 Hz, with spirometer noise
+    q = tr["process.airflow"][::10] + rng.normal(0, 0.1, t.size)
+    v = tr["process.V_A"][::10] - 1.8 + rng.normal(0, 0.02, t.size)
+    rclpy.init()
+    node = Node("spirometer", namespace="/" + ns)
+    pub = node.create_publisher(ros.device_class("spirometry"), "measured/spirometry",
+                                ros.QOS_MEASURED)
+    t0 = time.monotonic()
+    while pub.get_subscription_count() == 0:
+        assert time.monotonic() - t0 < 30, "no fit node"
+        time.sleep(0.05)
+    nan = float("nan")
+    for i in range(0, t.size, 10):                           # 0.1 s per message
+        m = ros.device_class("spirometry")(sample_period=0.01, fev1=nan, fvc=nan)
+        m.header.stamp = ros.to_time(float(t[i]))
+        m.flow = ros.as_array(q[i:i + 10])
+        m.volume = ros.as_array(v[i:i + 10])
+        pub.publish(m)
+        time.sleep(0.002)
+    pub.wait_for_all_acked(Duration(seconds=5))
+    print("streamed", t.size, flush=True)
+""")
+
+
+def test_fit_node_fits_a_streamed_forced_manoeuvre_and_pushes_alpha(procs, tmp_path):
+    """A spirometer streams quiet breathing and one forced manoeuvre (alpha 0.4): the fit node
+    cuts the manoeuvre out (complete when the stream goes silent), fits it in its worker and
+    pushes lungs.alpha and lungs.E_T to the real process node; V_0 is not pushed (a stream has
+    no absolute lung volume)."""
+    ns = f"fitsp{os.getpid()}"
+    log = tmp_path / "updates.jsonl"
+    ros_args = ["--ros-args", "-r", f"__ns:=/{ns}"]
+    process = procs.start("-m", "copd_twin.nodes.process_node", *ros_args)
+    procs.wait_line(process, "ready", timeout=90)
+    fit = procs.start("-m", "copd_twin.nodes.fit_node", *ros_args, "-p", "exit_after:=1",
+                      "-p", f"log_file:={log}", "-p", "targets:=[process]")
+    procs.wait_line(fit, "fit node ready")
+    pub = procs.start("-c", SPIROMETER, ns, "0.4")
+    out, _ = pub.communicate(timeout=120)
+    assert pub.returncode == 0, out[-2000:]
+    try:
+        out, _ = fit.communicate(timeout=120)
+    except subprocess.TimeoutExpired:
+        pytest.fail("the fit node did not fit the manoeuvre")
+    assert fit.returncode == 0, out[-3000:]
+    (up,) = [json.loads(line) for line in log.read_text().splitlines()]
+    e = up["estimates"]
+    assert e["lungs.alpha"]["identifiable"] and abs(e["lungs.alpha"]["value"] - 0.4) <= 0.02
+    assert abs(e["lungs.E_T"]["value"] - Params().lungs.E_T) <= 0.05 * Params().lungs.E_T
+    assert up["pushed"]["lungs.alpha"]["process"] == "ok"
+    assert up["pushed"]["lungs.E_T"]["process"] == "ok"
+    assert not e["lungs.V_0"]["identifiable"]
+    assert "process" not in up["pushed"].get("lungs.V_0", {})
+    assert up["t_from"] == pytest.approx(55.9, abs=0.1)      # the forced phase, at TLC

@@ -46,9 +46,9 @@ def test_one_manoeuvre_is_found_in_quiet_breathing_and_aligned(drop):
     got = feed(asm, t, q, v, drop=drop)
     got += asm.flush(t[-1] + 5.0)               # the protocol ends in the forced expiration
     assert len(got) == 1 and not asm.rejected
-    d = got[0]
-    start = float(d.source.rsplit(" at ", 1)[1].split()[0])
-    assert start == pytest.approx(t_forced, abs=0.05)     # the forced phase starts at TLC
+    d = got[0].data
+    assert got[0].t_start == pytest.approx(t_forced, abs=0.015)  # the forced phase starts at TLC
+    assert got[0].t_end == pytest.approx(t[-1])
     assert d.kind == ("volume-time" if drop == "flow" else "flow-volume")
     m = d.metrics()
     assert 2.0 < m["fvc_l"] < 5.0
@@ -73,8 +73,8 @@ def test_device_result_completes_the_manoeuvre_and_the_fit_recovers_alpha_and_e_
     asm = ManoeuvreAssembler()
     end = t < t_forced + 12.0
     assert feed(asm, t[end], q[end], v[end]) == []
-    (d,) = asm.add(t[end][-1] + 0.01, 0.0, None, None, result=True)   # FEV1/FVC message
-    fit = fit_spirometry(d)
+    (cut,) = asm.add(t[end][-1] + 0.01, 0.0, None, None, result=True)   # FEV1/FVC message
+    fit = fit_spirometry(cut.data)
     e = fit.result.estimates
     assert e["lungs.alpha"].value == pytest.approx(0.4, rel=0.05)
     assert e["lungs.E_T"].value == pytest.approx(Params().lungs.E_T, rel=0.05)

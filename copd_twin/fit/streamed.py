@@ -24,7 +24,7 @@ a sample at or before the last one is ignored.
 from __future__ import annotations
 
 import math
-import os
+from typing import NamedTuple
 
 import numpy as np
 
@@ -35,6 +35,13 @@ RESUME_VOLUME = 0.15     # L inspired after the forced expiration: the manoeuvre
 SLOPE_S = 0.1            # s over which a volume-only stream's slope is taken
 SMOOTH_S = 0.05          # s running mean for the TLC level
 MIN_EXPIRATION = 1.0     # s of forced expiration needed (SpirometryData: FEV1 needs 1 s)
+
+
+class Cut(NamedTuple):
+    """One forced manoeuvre found in the stream: data time of its start (TLC) and end."""
+    t_start: float
+    t_end: float
+    data: SpirometryData
 
 
 class ManoeuvreAssembler:
@@ -51,7 +58,7 @@ class ManoeuvreAssembler:
 
     def add(self, t0: float, period: float, flow, volume, result: bool = False) -> list:
         """A reading's waveforms (from ``t0`` every ``period`` s) and whether it carries the
-        device's FEV1/FVC; returns the manoeuvres completed by it (SpirometryData)."""
+        device's FEV1/FVC; returns the manoeuvres completed by it (:class:`Cut`)."""
         flow = np.asarray(flow if flow is not None else (), dtype=float).ravel()
         volume = np.asarray(volume if volume is not None else (), dtype=float).ravel()
         n = max(flow.size, volume.size)
@@ -132,7 +139,7 @@ class ManoeuvreAssembler:
             self.rejected.append((t_forced, str(e)))
             return []
 
-    def _data(self, t, q, v, t_forced) -> SpirometryData:
+    def _data(self, t, q, v, t_forced) -> Cut:
         ok = np.isfinite(v)
         t, v, q_measured = t[ok], v[ok], q[ok]
         before = t <= t_forced
@@ -152,7 +159,9 @@ class ManoeuvreAssembler:
         if np.isfinite(q_measured[i_max:]).all():
             # flow-volume: independent of where time zero is put (the fit is very sensitive
             # to it: 10 ms move alpha by ~7 %); the descending limb and the FVC plateau
-            return SpirometryData("flow-volume", volume=v_ref - v[i_max:],
+            data = SpirometryData("flow-volume", volume=v_ref - v[i_max:],
                                   flow=-q_measured[i_max:], source=source)
-        return SpirometryData("volume-time", t=t[i_max:] - t[i_max], expired=v_ref - v[i_max:],
-                              source=source)
+        else:
+            data = SpirometryData("volume-time", t=t[i_max:] - t[i_max],
+                                  expired=v_ref - v[i_max:], source=source)
+        return Cut(float(t[i_max]), float(t[-1]), data)

@@ -19,11 +19,18 @@ then
   nodes must declare these parameters writable and apply them between windows: see
   :mod:`copd_twin.fit.retune` for exactly what they need.
 
+With ``spirometry`` (default true) it also reads ``measured/spirometry``: every forced manoeuvre
+found in the flow / volume stream (:mod:`copd_twin.fit.streamed`: quiet breathing is ignored; a
+manoeuvre is complete when inspiration resumes, the device sends its FEV1/FVC, or the stream is
+silent for 2 s) is fitted with :func:`copd_twin.fit.spirometry.fit_spirometry` in the same
+worker, published and pushed like a resting update (lungs.alpha, lungs.E_T; lungs.V_0 is
+reported but not identifiable from a stream, which has no absolute lung volume).
+
 Parameters: ``preset`` (model preset or YAML: the prior / base), ``params`` (names to estimate;
 default circulation.R_pa, heart_rate.H_c), ``update_period`` [s] (300), ``horizon`` [s] (300),
 ``push`` (true), ``push_unidentifiable`` (false), ``targets`` (block node names, relative;
 default the four blocks), ``qos`` (reliable | best_effort), ``log_file`` ('' = none),
-``exit_after`` (stop after this many updates; 0 = run on).
+``exit_after`` (stop after this many updates; 0 = run on), ``spirometry`` (true).
 """
 
 from __future__ import annotations
@@ -31,6 +38,8 @@ from __future__ import annotations
 import concurrent.futures
 import json
 import math
+
+import numpy as np
 
 from rcl_interfaces.msg import ParameterType
 from rclpy.clock import Clock, ClockType
@@ -41,8 +50,10 @@ from rclpy.parameter_client import AsyncParameterClient
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
-from ..fit.online import ONLINE_NAMES, OnlineEstimator
+from ..fit.online import ONLINE_NAMES, OnlineEstimator, Update
 from ..fit.resting import NAMES as RESTING_NAMES
+from ..fit.spirometry import fit_spirometry
+from ..fit.streamed import ManoeuvreAssembler
 from ..model.config import ConfigError, load_params
 from ..streams import ros
 from ..streams.spec import DEVICES, SIGNALS
@@ -108,12 +119,22 @@ class FitNode(Node):
                               f"(known: {', '.join(RESTING_NAMES)})")
         if qos not in ("reliable", "best_effort"):
             raise ConfigError(f"parameter qos: reliable or best_effort, got {qos!r}")
-        self.estimator = OnlineEstimator(load_params(preset), names=names, every_s=period,
+        self.spirometry = declare(self, "spirometry", True, "fit every forced manoeuvre found "
+                                  "in measured/spirometry (lungs.alpha, lungs.E_T)",
+                                  ParameterType.PARAMETER_BOOL)
+        self.base = load_params(preset)
+        self.estimator = OnlineEstimator(self.base, names=names, every_s=period,
                                          horizon_s=horizon)
+        self.manoeuvres = ManoeuvreAssembler()
+        self.cuts = []                   # manoeuvres waiting for the worker
+        self.last_flow = None            # (data time, wall time) of the last spirometry sample
         profile = ros.QOS_MEASURED if qos == "reliable" else ros.QOS_MEASURED_BEST_EFFORT
         for dev in DEVICES_USED:
             self.create_subscription(ros.device_class(dev), DEVICES[dev].topic,
                                      lambda msg, dev=dev: self.on_measurement(dev, msg), profile)
+        if self.spirometry:
+            self.create_subscription(ros.device_class("spirometry"),
+                                     DEVICES["spirometry"].topic, self.on_spirometry, profile)
         self.pub = self.create_publisher(DiagnosticArray, ESTIMATES_TOPIC, 10)
         self.param_clients = {}
         self.pool = concurrent.futures.ThreadPoolExecutor(max_workers=1)
@@ -144,8 +165,57 @@ class FitNode(Node):
                 self.samples += 1
         self.maybe_start()
 
+    def on_spirometry(self, msg) -> None:
+        """Waveform samples into the manoeuvre assembler; a complete manoeuvre is queued."""
+        try:
+            r = ros.msg_to_reading("spirometry", msg)
+        except Exception as e:  # noqa: BLE001 - a bad message never stops the node
+            self.get_logger().warning(f"unreadable spirometry message: {e}")
+            return
+        wave = {f: self._plausible_wave(s, r.values.get(f)) for f, s in
+                DEVICES["spirometry"].waveforms}
+        result = any(math.isfinite(r.values.get(f, math.nan)) for f in ("fev1", "fvc"))
+        n_before = len(self.manoeuvres.rejected)
+        self.cuts += self.manoeuvres.add(r.t, r.sample_period, wave.get("flow"),
+                                         wave.get("volume"), result=result)
+        for t, why in self.manoeuvres.rejected[n_before:]:
+            self.get_logger().warning(f"manoeuvre at {t:.1f} s not fitted: {why}")
+        if any(w is not None and len(w) for w in wave.values()):
+            self.last_flow = (r.t + max(len(w) for w in wave.values() if w is not None)
+                              * r.sample_period, self._wall_s())
+        self.maybe_start()
+
+    @staticmethod
+    def _plausible_wave(signal: str, values):
+        """A waveform with implausible samples as NaN (None if absent)."""
+        if values is None:
+            return None
+        a = np.asarray(values, dtype=float).copy()
+        spec = SIGNALS[signal]
+        a[~(np.isfinite(a) & (a >= spec.lo) & (a <= spec.hi))] = np.nan
+        return a
+
+    def _wall_s(self) -> float:
+        return self._wall.now().nanoseconds * 1e-9
+
+    def fit_manoeuvre(self, cut) -> Update:
+        """The worker's job for one streamed manoeuvre: an Update like the resting fits'."""
+        fit = fit_spirometry(cut.data, base=self.base)
+        res = fit.result
+        if not cut.data.has_absolute_volumes:     # a stream has no absolute lung volume
+            e = res.estimates["lungs.V_0"]
+            e.identifiable = False
+            e.note = "; ".join(x for x in (e.note, "no absolute lung volume in a stream") if x)
+        return Update(cut.t_end, cut.t_start, res.estimates, res.s2, 1, res.wall_s,
+                      int(res.extra.get("forward_runs", 0)),
+                      [*res.warnings, f"forced manoeuvre {cut.data.source}: "
+                                      f"FVC {fit.measured.get('fvc_l', math.nan):.2f} L"])
+
     def maybe_start(self) -> None:
         """Start a fit in the worker when one is due and none is running or being pushed."""
+        if self.job is None and self.pending is None and self.cuts:
+            self.job = self.pool.submit(self.fit_manoeuvre, self.cuts.pop(0))
+            return
         if self.job is None and self.pending is None and self.estimator.due():
             # at the scheduled time (not the latest sample): regular windows even when the
             # data arrive faster than the fits run
@@ -155,6 +225,9 @@ class FitNode(Node):
 
     # --- updates --------------------------------------------------------------------------
     def poll(self) -> None:
+        if self.last_flow is not None:     # the stream went silent: data time moves on with wall
+            t_data, wall = self.last_flow
+            self.cuts += self.manoeuvres.flush(t_data + self._wall_s() - wall)
         if self.job is not None and self.job.done():
             job, self.job = self.job, None
             try:
