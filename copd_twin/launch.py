@@ -9,8 +9,8 @@ There is no ros2 launch with the PyPI wheels, so this is a small launcher of its
 - ``--namespace NS`` puts the whole twin, its ``/clock`` included, under ``/NS``
   (``-r __ns:=/NS -r /clock:=/NS/clock``): twins side by side do not hear each other;
 - prefixes every line a node prints with ``[node]``;
-- supervises the nodes: a block, the recorder or the viz node that dies (any exit but 0
-  and 2, e.g. kill -9) is started again after a back-off of 0.5, 1, 2, ... s, at most ``--max-restarts``
+- supervises the nodes: a block, the recorder, the viz node or the observer that dies (any
+  exit but 0 and 2, e.g. kill -9) is started again after a back-off of 0.5, 1, 2, ... s, at most ``--max-restarts``
   times per node (then the launcher gives up); the restarted block continues from its
   checkpoint in the run directory (``<run dir>/checkpoints``, see
   :mod:`copd_twin.nodes.checkpoint`) while the coordinator holds the clock (lockstep) and the
@@ -53,8 +53,9 @@ END_GRACE = 30.0           # s the other nodes may take to exit once the coordin
 START_TIMEOUT = 120.0      # s (wall) the coordinator waits for the participants
 MAX_RESTARTS = 3           # restarts per node by default
 BACKOFF = 0.5              # s before the first restart, doubled for each further one
-RESTARTABLE = (*BLOCKS, "recorder", "viz")   # blocks resume from their checkpoint; the
-                                              # recorder and the viz start a new file segment
+# blocks resume from their checkpoint; the recorder and the viz start a new file segment; the
+# observer starts afresh (its alerts are raised again from the next measurements)
+RESTARTABLE = (*BLOCKS, "recorder", "viz", "observer")
 SEGMENTED = {"recorder": "path", "viz": "rerun_save"}   # node -> parameter of its output file
 
 

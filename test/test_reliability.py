@@ -304,6 +304,32 @@ def test_kill9_of_the_viz_restarts_it_into_the_same_recording(ros_env, tmp_path)
     assert after[path][1] > before[path][1]
 
 
+def test_kill9_of_the_observer_restarts_it_and_observing_goes_on(ros_env, tmp_path):
+    """`launch --observe`: the observer is supervised too; the twin runs on and the restarted
+    observer keeps predicting (its PREDICTION observations are in the bag after the restart)."""
+    bag = tmp_path / 'obs.mcap'
+    n = 40
+    proc = start(ros_env, '--duration', str(n), '--mode', 'realtime', '--rate', '4',
+                 '--observe', '--record', str(bag))
+    lines = []
+    try:
+        lines += wait_for_line(proc, r'running \d+ windows', 60)
+        time.sleep(2.0)
+        os.kill(node_pid(proc.pid, 'observer'), signal.SIGKILL)
+        t_kill = time.monotonic()
+        lines += wait_for_line(proc, r'restarted observer', 30)
+    finally:
+        out = finish(proc, lines)
+    assert proc.returncode == 0, out
+    assert 'observer died (exit status killed by SIGKILL); restarting in 0.5 s' in out, out
+    _, other = read_bag(bag)
+    t_pred = sorted(m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
+                    for _, m in other['/observer/spo2'] if m.status == m.PREDICTION)
+    assert t_pred and t_pred[0] < 10.0                  # before the kill (~2 s wall = 8 s sim)
+    assert t_pred[-1] > n - 3.0                         # and after the restart, to the end
+    assert time.monotonic() - t_kill < 60
+
+
 # --- 5. several hosts: two network namespaces joined by a veth pair ----------------------------
 def _ip(*args):
     return subprocess.run(['ip', *args], capture_output=True, text=True, timeout=10)
