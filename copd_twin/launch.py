@@ -12,7 +12,7 @@ There is no ros2 launch with the PyPI wheels, so this is a small launcher of its
 - supervises the nodes: a block, the recorder, the viz node or the observer that dies (any
   exit but 0 and 2, e.g. kill -9) is started again after a back-off of 0.5, 1, 2, ... s, at most ``--max-restarts``
   times per node (then the launcher gives up); the restarted block continues from its
-  checkpoint in the run directory (``<run dir>/checkpoints``, see
+  checkpoint in the run directory (``<run dir>/checkpoints``, on /dev/shm where it has room; see
   :mod:`copd_twin.nodes.checkpoint`) while the coordinator holds the clock (lockstep) and the
   twin re-sends what it needs; the recorder continues in a new segment ``FILE.N.mcap``, the viz
   node in the same Rerun recording (and ``FILE.N.rrd`` with ``--rerun-save``)
@@ -219,6 +219,24 @@ def node_remaps(settings: dict) -> dict:
     return {}
 
 
+SHM_MIN_FREE = 512 * 2**20  # bytes free on /dev/shm to put the run directory there
+
+
+def run_dir_base() -> str | None:
+    """Where the run directory goes: /dev/shm (tmpfs) where there is one. The blocks write
+    their checkpoints there every window (the process's is ~8 MB: its 120 s delay history):
+    13.6 ms a save on disk, 5.5 ms in memory (a 200 s lockstep run 44x -> 68x real time;
+    250x without checkpoints, --max-restarts 0). A checkpoint has to survive the node, not
+    the machine."""
+    shm = Path("/dev/shm")
+    try:
+        st = os.statvfs(shm)
+    except OSError:
+        return None
+    roomy = st.f_bavail * st.f_frsize >= SHM_MIN_FREE      # a container's 64 MB is not
+    return str(shm) if roomy and os.access(shm, os.W_OK) else None
+
+
 def user_params_file(name: str):
     """config/<name>.yaml (per-node ROS parameters), if there is one."""
     try:
@@ -334,7 +352,7 @@ def run_launch(args) -> int:
                   f"(valid: {', '.join(names)})", file=sys.stderr)
             return 2
         names = [n for n in names if n in here]
-    run_dir = Path(tempfile.mkdtemp(prefix="copd-twin-launch-"))
+    run_dir = Path(tempfile.mkdtemp(prefix="copd-twin-launch-", dir=run_dir_base()))
     params = node_parameters(args, settings, participants,
                              run_dir / "checkpoints" if args.max_restarts else None)
     if settings["drive"] and settings["drive"]["yaml"] is not None:
