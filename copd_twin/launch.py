@@ -10,13 +10,13 @@ There is no ros2 launch with the PyPI wheels, so this is a small launcher of its
   (``-r __ns:=/NS -r /clock:=/NS/clock``): twins side by side do not hear each other;
 - prefixes every line a node prints with ``[node]``;
 - supervises the nodes: a block, the recorder, the viz node or the observer that dies (any
-  exit but 0 and 2, e.g. kill -9) is started again after a back-off of 0.5, 1, 2, ... s, at most ``--max-restarts``
-  times per node (then the launcher gives up); the restarted block continues from its
-  checkpoint in the run directory (``<run dir>/checkpoints``, on /dev/shm where it has room; see
-  :mod:`copd_twin.nodes.checkpoint`) while the coordinator holds the clock (lockstep) and the
-  twin re-sends what it needs; the recorder continues in a new segment ``FILE.N.mcap``, the viz
-  node in the same Rerun recording (and ``FILE.N.rrd`` with ``--rerun-save``)
-  (docs/reliability.md);
+  exit but 0 and 2, e.g. kill -9) is started again after a back-off of 0.5, 1, 2, ... s, at
+  most ``--max-restarts`` times per node (then the launcher gives up); the restarted block
+  continues from its checkpoint in the run directory (``<run dir>/checkpoints``, on /dev/shm
+  where it has room; see :mod:`copd_twin.nodes.checkpoint`) while the coordinator holds the
+  clock (lockstep) and the twin re-sends what it needs; the recorder continues in a new
+  segment ``FILE.N.mcap``, the viz node in the same Rerun recording (and ``FILE.N.rrd`` with
+  ``--rerun-save``) (docs/reliability.md);
 - ``--drive fio2,arterial_gases`` (or a streams YAML) adds the drive node: measured inputs in
   place of simulated ones (the process reads ``drive/fio2``; the sensor ``blood_gases_driven``);
 - ``--nodes a,b`` starts only part of the twin (the rest on another host);
@@ -378,7 +378,8 @@ def run_launch(args) -> int:
             pfile.write_text(yaml.safe_dump({"/**": {"ros__parameters": params[name]}}))
             files = [f for f in (user_params_file(name), pfile) if f]
             cmd = [sys.executable, "-m", f"copd_twin.nodes.{name}_node", "--ros-args",
-                   *remap, *remaps.get(name, []), *[a for f in files for a in ("--params-file", str(f))]]
+                   *remap, *remaps.get(name, []),
+                   *[a for f in files for a in ("--params-file", str(f))]]
             children.append(Child(name, f"{ns}/{name}" if ns else name, cmd, lock))
         t_end = None
         restart_at = {}                # index in children -> monotonic time of the restart
