@@ -36,3 +36,25 @@ def write_bag(path, readings, topic_prefix="", shift=0.0):
                 frame_id=r.source)
             msg = T[name](header=header, **kw)
             w.write(conns[r.device], i + 1, store.serialize_cdr(msg, name))
+
+
+def follow_clock(node, ns):
+    """For a test device script (a ``python -c`` subprocess): follow the twin's ``/<ns>/clock``
+    on ``node`` and return ``wait_until(t)``, which spins until the sim time reaches t and
+    returns it (a device stamps its readings with the twin's clock: one stamped more than
+    max_future ahead is rightly rejected)."""
+    import time
+    import rclpy
+    from rosgraph_msgs.msg import Clock
+    from copd_twin.nodes.common import QOS_CLOCK
+    now = [0.0]
+    node.create_subscription(Clock, f"/{ns}/clock", lambda m: now.__setitem__(
+        0, m.clock.sec + m.clock.nanosec * 1e-9), QOS_CLOCK)
+
+    def wait_until(t, timeout=90.0):
+        t0 = time.monotonic()
+        while now[0] < t:
+            rclpy.spin_once(node, timeout_sec=0.01)
+            assert time.monotonic() - t0 < timeout, f"the sim clock did not reach {t} s"
+        return now[0]
+    return wait_until

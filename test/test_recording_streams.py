@@ -12,23 +12,20 @@ from test_distributed import read_bag, wait_for_line
 PUBLISHER = textwrap.dedent("""
     import sys, time
     import rclpy
-    from rosgraph_msgs.msg import Clock
     from copd_twin_msgs.msg import PulseOximetry
-    from copd_twin.nodes.common import QOS_CLOCK
     from copd_twin.streams.ros import QOS_MEASURED
+    sys.path.insert(0, "test")
+    from streams_helpers import follow_clock
     rclpy.init()
     node = rclpy.create_node("oximeter")
     pub = node.create_publisher(PulseOximetry, f"/{sys.argv[1]}/measured/pulse_oximetry",
                                 QOS_MEASURED)
-    now = [0.0]
-    node.create_subscription(Clock, f"/{sys.argv[1]}/clock", lambda m: now.__setitem__(
-        0, m.clock.sec + m.clock.nanosec * 1e-9), QOS_CLOCK)
+    wait_until = follow_clock(node, sys.argv[1])
     deadline = time.monotonic() + 20
     while pub.get_subscription_count() < 2 and time.monotonic() < deadline:  # recorder, observer
         rclpy.spin_once(node, timeout_sec=0.05)
     for i, spo2 in enumerate((97.0, 95.0, 93.0)):
-        while now[0] < 2 + i and time.monotonic() < deadline:   # a device stamps with the clock
-            rclpy.spin_once(node, timeout_sec=0.01)
+        wait_until(2 + i, timeout=20)                           # a device stamps with the clock
         m = PulseOximetry(spo2=spo2, pulse_rate=70.0 + i)
         m.header.stamp.sec = 2 + i
         pub.publish(m)
@@ -49,7 +46,7 @@ def test_measurement_streams_are_recorded_with_the_twin(ros_env, tmp_path):
     try:
         wait_for_line(launch, r"running \d+ windows", 90)
         pub = subprocess.run([str(VENV / "bin" / "python"), "-c", PUBLISHER, ns], env=ros_env,
-                             capture_output=True, text=True, timeout=60)
+                             cwd=REPO_ROOT, capture_output=True, text=True, timeout=60)
         assert pub.returncode == 0, pub.stderr[-2000:]
         out, _ = launch.communicate(timeout=90)
     finally:

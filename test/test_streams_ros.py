@@ -181,30 +181,25 @@ def test_bad_live_input_is_counted_and_good_input_delivered(procs, tmp_path):
 
 
 GAS_PUBLISHER = textwrap.dedent("""
-    import sys, time
+    import sys
     import rclpy
     from rclpy.node import Node
     from rclpy.duration import Duration
-    from rosgraph_msgs.msg import Clock
     from copd_twin_msgs.msg import ArterialBloodGas
-    from copd_twin.nodes.common import QOS_CLOCK
     from copd_twin.streams import ros
+    sys.path.insert(0, "test")
+    from streams_helpers import follow_clock
     ns = sys.argv[1]
     rclpy.init()
     node = Node('analyser', namespace='/' + ns)
     pub = node.create_publisher(ArterialBloodGas, 'measured/blood_gas', ros.QOS_MEASURED)
-    now = [0.0]
-    node.create_subscription(Clock, f'/{ns}/clock', lambda m: now.__setitem__(
-        0, m.clock.sec + m.clock.nanosec * 1e-9), QOS_CLOCK)
-    t0 = time.monotonic()
-    while now[0] < 3.5:       # a sample taken at 5 s, sent a little early (within max_future)
-        rclpy.spin_once(node, timeout_sec=0.01)
-        assert time.monotonic() - t0 < 90, 'no clock'
+    follow_clock(node, ns)(3.5)  # a sample taken at 5 s, sent a little early (within max_future)
     m = ArterialBloodGas(pao2=50.0, paco2=41.0, hco3=25.0, ph=7.4)
     m.header.stamp = ros.to_time(5.0)
     pub.publish(m)
     pub.wait_for_all_acked(Duration(seconds=5))
 """)
+
 
 
 
@@ -245,34 +240,29 @@ def test_launch_drive_arterial_gases_feeds_the_sensor(procs, tmp_path):
 
 
 FIO2_DEVICE = textwrap.dedent("""
-    import sys, time
+    import sys
     import rclpy
     from rclpy.node import Node
     from rclpy.duration import Duration
-    from rosgraph_msgs.msg import Clock
     from copd_twin_msgs.msg import InspiredOxygen
-    from copd_twin.nodes.common import QOS_CLOCK
     from copd_twin.streams import ros
+    sys.path.insert(0, "test")
+    from streams_helpers import follow_clock
     ns, t_set, fio2 = sys.argv[1], float(sys.argv[2]), float(sys.argv[3])
     rclpy.init()
     node = Node('blender', namespace='/' + ns)
     pub = node.create_publisher(InspiredOxygen, 'measured/inspired_o2', ros.QOS_MEASURED)
-    now = [0.0]
-    node.create_subscription(Clock, f'/{ns}/clock', lambda m: now.__setitem__(
-        0, m.clock.sec + m.clock.nanosec * 1e-9), QOS_CLOCK)
-    t0 = time.monotonic()
-    while now[0] < t_set:
-        rclpy.spin_once(node, timeout_sec=0.01)
-        assert time.monotonic() - t0 < 90, 'no drive node or no clock'
+    now = follow_clock(node, ns)(t_set)
     def send(value, t):
         m = InspiredOxygen(fio2=value)
         m.header.stamp = ros.to_time(t)
         pub.publish(m)
-    send(float('nan'), now[0])              # rejected by the drive node, never used
-    send(fio2, now[0])                      # the blender's setting, stamped with the sim time
+    send(float('nan'), now)                 # rejected by the drive node, never used
+    send(fio2, now)                         # the blender's setting, stamped with the sim time
     pub.wait_for_all_acked(Duration(seconds=5))
-    print(f'set {fio2} at {now[0]:.3f}', flush=True)
+    print(f'set {fio2} at {now:.3f}', flush=True)
 """)
+
 
 
 def test_launch_drive_fio2_from_the_device_setting(procs, tmp_path):
