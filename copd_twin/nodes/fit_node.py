@@ -74,14 +74,16 @@ def push_targets(name: str, targets) -> list:
     return [t for t in targets if t in classes and group in param_groups(classes[t])]
 
 
-def plausible(signal: str, value: float) -> bool:
-    """The sample passes the stream spec's range (zero = missing where the spec says so)."""
+def plausible(signal: str, value):
+    """Whether the sample (or each of an array's) passes the stream spec's range (zero =
+    missing where the spec says so)."""
     spec = SIGNALS.get(signal)
-    if spec is None or not math.isfinite(value):
-        return False
-    if spec.zero_missing and value == 0.0:
-        return False
-    return spec.lo <= value <= spec.hi
+    v = np.asarray(value, dtype=float)
+    if spec is None:
+        return np.zeros(v.shape, dtype=bool)
+    with np.errstate(invalid="ignore"):
+        ok = np.isfinite(v) & (v >= spec.lo) & (v <= spec.hi)
+    return ok & (v != 0.0) if spec.zero_missing else ok
 
 
 class FitNode(Node):
@@ -127,7 +129,7 @@ class FitNode(Node):
                                          horizon_s=horizon)
         self.manoeuvres = ManoeuvreAssembler()
         self.cuts = []                   # manoeuvres waiting for the worker
-        self.last_flow = None            # (data time, wall time) of the last spirometry sample
+        self.t_flow_wall = None          # wall time of the last spirometry samples
         profile = ros.QOS_MEASURED if qos == "reliable" else ros.QOS_MEASURED_BEST_EFFORT
         for dev in DEVICES_USED:
             self.create_subscription(ros.device_class(dev), DEVICES[dev].topic,
@@ -172,28 +174,17 @@ class FitNode(Node):
         except Exception as e:  # noqa: BLE001 - a bad message never stops the node
             self.get_logger().warning(f"unreadable spirometry message: {e}")
             return
-        wave = {f: self._plausible_wave(s, r.values.get(f)) for f, s in
-                DEVICES["spirometry"].waveforms}
+        wave = {f: np.where(plausible(s, r.values[f]), r.values[f], np.nan)
+                for f, s in DEVICES["spirometry"].waveforms if f in r.values}
         result = any(math.isfinite(r.values.get(f, math.nan)) for f in ("fev1", "fvc"))
         n_before = len(self.manoeuvres.rejected)
         self.cuts += self.manoeuvres.add(r.t, r.sample_period, wave.get("flow"),
                                          wave.get("volume"), result=result)
         for t, why in self.manoeuvres.rejected[n_before:]:
             self.get_logger().warning(f"manoeuvre at {t:.1f} s not fitted: {why}")
-        if any(w is not None and len(w) for w in wave.values()):
-            self.last_flow = (r.t + max(len(w) for w in wave.values() if w is not None)
-                              * r.sample_period, self._wall_s())
+        if any(len(w) for w in wave.values()):
+            self.t_flow_wall = self._wall_s()
         self.maybe_start()
-
-    @staticmethod
-    def _plausible_wave(signal: str, values):
-        """A waveform with implausible samples as NaN (None if absent)."""
-        if values is None:
-            return None
-        a = np.asarray(values, dtype=float).copy()
-        spec = SIGNALS[signal]
-        a[~(np.isfinite(a) & (a >= spec.lo) & (a <= spec.hi))] = np.nan
-        return a
 
     def _wall_s(self) -> float:
         return self._wall.now().nanoseconds * 1e-9
@@ -225,9 +216,10 @@ class FitNode(Node):
 
     # --- updates --------------------------------------------------------------------------
     def poll(self) -> None:
-        if self.last_flow is not None:     # the stream went silent: data time moves on with wall
-            t_data, wall = self.last_flow
-            self.cuts += self.manoeuvres.flush(t_data + self._wall_s() - wall)
+        if self.t_flow_wall is not None and self.manoeuvres.t:
+            # the stream went silent: data time moves on with the wall clock
+            self.cuts += self.manoeuvres.flush(self.manoeuvres.t[-1] + self._wall_s()
+                                               - self.t_flow_wall)
         if self.job is not None and self.job.done():
             job, self.job = self.job, None
             try:
