@@ -255,9 +255,9 @@ def viz_available() -> bool:
 # The coordinator paces /clock in realtime mode: on a busy machine it goes first, then the
 # observer (its measurement -> residual latency is a requirement); the viz node lowers its own
 # priority (its parameter nice). Raising a priority needs root or CAP_SYS_NICE; where it is
-# refused the node runs at the normal one. (SCHED_FIFO was tried:
-# no gain on the 2-core VMs, whose stalls of a sleeping process, 10 ms p99, ~100 ms max, come
-# from below the guest's scheduler.)
+# refused the node runs at the normal one. (SCHED_FIFO was tried: no gain on the 2-core VMs,
+# whose stalls of a sleeping process, 10 ms p99, ~100 ms max, come from below the guest's
+# scheduler.)
 NICENESS = {"clock": -10, "observer": -5}
 
 
