@@ -1,17 +1,27 @@
 #!/usr/bin/env bash
 # Re-resolve requirements.in into the fully pinned requirements.txt that scripts/setup.sh installs.
-# Run after editing requirements.in (or to move to newer releases): bash scripts/lock-requirements.sh
+# Run after editing requirements.in: bash scripts/lock-requirements.sh
+# The packages already locked keep their versions (the lock is a constraint), so adding one
+# package does not move the others; --upgrade re-resolves everything to the newest releases.
 # It resolves in a throw-away venv, so the project's .venv is not touched.
 set -euo pipefail
 ROOT="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 PYTHON="${PYTHON:-python3}"
 TMP="$(mktemp -d)"
 trap 'rm -rf "$TMP"' EXIT
+KEEP=(-c "$ROOT/requirements.txt")
+if [ "${1:-}" = "--upgrade" ] || [ ! -f "$ROOT/requirements.txt" ]; then
+  KEEP=()
+fi
 
-echo "lock: resolving requirements.in in a fresh venv ($TMP)"
+echo "lock: resolving requirements.in in a fresh venv ($TMP)${KEEP:+, keeping the locked versions}"
 "$PYTHON" -m venv "$TMP/venv"
-"$TMP/venv/bin/python" -m pip install -q --upgrade pip
-"$TMP/venv/bin/python" -m pip install -q -r "$ROOT/requirements.in"
+if [ "${#KEEP[@]}" -gt 0 ]; then
+  "$TMP/venv/bin/python" -m pip install -q "$(grep -m1 '^pip==' "$ROOT/requirements.txt")"
+else
+  "$TMP/venv/bin/python" -m pip install -q --upgrade pip
+fi
+"$TMP/venv/bin/python" -m pip install -q -r "$ROOT/requirements.in" "${KEEP[@]}"
 "$TMP/venv/bin/python" -m pip check
 
 # Pin only what pip installed (*.dist-info). `pip freeze` would also list the *.egg-info folders

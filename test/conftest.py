@@ -7,10 +7,10 @@ other runs or a twin running beside them, and they prove the venv works with no 
 """
 import os
 import pathlib
+import re
 import signal
 import subprocess
 import sys
-import time
 
 import pytest
 
@@ -18,12 +18,26 @@ REPO_ROOT = pathlib.Path(__file__).resolve().parent.parent
 VENV = REPO_ROOT / '.venv'
 VENV_PYTHON = VENV / 'bin' / 'python'
 
-# Linux leaves ROS domains 0-101 free of the ephemeral port range; keep 0-19 for people.
-_DOMAIN_ID = 20 + os.getpid() % 80
+from waiting import finish, scaled, wait_for_line
+
+
+def _domain_id():
+    """This test process's own ROS domain. Linux leaves domains 0-101 free of the ephemeral
+    port range; 0-19 are kept for people. Under pytest-xdist the workers of one run take
+    consecutive domains (their DDS traffic must not cross: each starts its own twins)."""
+    worker = os.environ.get('PYTEST_XDIST_WORKER', '')
+    if not worker.startswith('gw'):
+        return 20 + os.getpid() % 80
+    run = int(os.environ.get('PYTEST_XDIST_TESTRUNUID', '0')[:8] or '0', 16)
+    return 20 + (run % 10) * 8 + int(worker[2:]) % 8
+
+
+_DOMAIN_ID = _domain_id()
 
 
 def _clean_ros_env():
-    """Environment for ROS subprocesses: nothing inherited but HOME and a plain PATH."""
+    """Environment for ROS subprocesses: nothing inherited but HOME, a plain PATH and the
+    tests' timeout factor."""
     return {
         'PATH': f"{VENV / 'bin'}:/usr/bin:/bin",
         'HOME': os.environ.get('HOME', '/root'),
@@ -31,6 +45,7 @@ def _clean_ros_env():
         'PYTHONUNBUFFERED': '1',
         'ROS_DOMAIN_ID': str(_DOMAIN_ID),
         'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
+        'COPD_TWIN_TIMEOUT_FACTOR': os.environ.get('COPD_TWIN_TIMEOUT_FACTOR', '1'),
     }
 
 
@@ -48,10 +63,11 @@ def ros_env():
     return _clean_ros_env()
 
 
-def run_python(venv_python, code, env, timeout=20.0):
-    """Run ``code`` with the venv's interpreter in ``env``; return the CompletedProcess."""
+def run_python(venv_python, code, env, timeout=60.0):
+    """Run ``code`` with the venv's interpreter in ``env``; return the CompletedProcess
+    (``timeout`` is an outer bound, scaled for the machine)."""
     return subprocess.run([venv_python, '-c', code], env=env, cwd='/', capture_output=True,
-                          text=True, timeout=timeout, stdin=subprocess.DEVNULL)
+                          text=True, timeout=scaled(timeout), stdin=subprocess.DEVNULL)
 
 
 def pytest_report_header(config):
@@ -79,26 +95,13 @@ class Procs:
         return p
 
     def wait_line(self, p, word, timeout=60.0):
-        """Read p's output until a line contains ``word`` (fails on timeout or exit)."""
-        t0 = time.monotonic()
-        seen = []
-        while time.monotonic() - t0 < timeout:
-            line = p.stdout.readline()
-            seen.append(line)
-            if word in line:
-                return
-            if p.poll() is not None and not line:
-                break
-        pytest.fail(f"no '{word}': {''.join(seen)[-2000:]}")
+        """Read p's output until a line contains ``word`` (fails on exit or after the
+        scaled ``timeout``)."""
+        return wait_for_line(p, re.escape(word), timeout)
 
     def wait(self, p, timeout):
-        try:
-            out, _ = p.communicate(timeout=timeout)
-        except subprocess.TimeoutExpired:
-            self.stop(p)
-            out, _ = p.communicate()
-            pytest.fail(f"{p.name} did not finish within {timeout} s:\n{out[-3000:]}")
-        p.output = out
+        """Wait for p to exit by itself (its output in ``p.output``); its exit status."""
+        p.output = finish(p, timeout)
         return p.returncode
 
     def stop(self, p, sig=signal.SIGINT, grace=10.0):

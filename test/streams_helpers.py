@@ -4,6 +4,8 @@ import pathlib
 
 import numpy as np
 
+from waiting import scaled
+
 DATA = pathlib.Path(__file__).resolve().parent / "data" / "mimic2_wfdb"
 SHORT = DATA / "s25047-2704-05-04-10-44n.hea"     # 72 samples, SpO2 < 90 % episodes
 LONG = DATA / "s00001-2896-10-10-00-31n.hea"      # 1,936 samples, SpO2 >= 91.9 %
@@ -51,10 +53,21 @@ def follow_clock(node, ns):
     node.create_subscription(Clock, f"/{ns}/clock", lambda m: now.__setitem__(
         0, m.clock.sec + m.clock.nanosec * 1e-9), QOS_CLOCK)
 
-    def wait_until(t, timeout=90.0):
-        t0 = time.monotonic()
+    def wait_until(t, timeout=120.0):
+        deadline = time.monotonic() + scaled(timeout)
         while now[0] < t:
             rclpy.spin_once(node, timeout_sec=0.01)
-            assert time.monotonic() - t0 < timeout, f"the sim clock did not reach {t} s"
+            assert time.monotonic() < deadline, f"the sim clock did not reach {t} s"
         return now[0]
     return wait_until
+
+
+def wait_for_subscribers(node, publishers, n=1, timeout=60.0):
+    """For a test device script: spin until each of ``publishers`` is matched by ``n`` readers
+    (the nodes under test), so that nothing it sends is lost to discovery."""
+    import time
+    import rclpy
+    deadline = time.monotonic() + scaled(timeout)
+    while any(p.get_subscription_count() < n for p in publishers):
+        rclpy.spin_once(node, timeout_sec=0.05)
+        assert time.monotonic() < deadline, "no reader matched"

@@ -4,8 +4,10 @@
 
 Subscribes to ``NS/observer/<signal>``, ``NS/alerts`` and ``NS/diagnostics``; writes
 ``{"observations": [...], "alerts": [...], "diagnostics": {name: {key: value}}}`` when the
-twin's coordinator reports done (``--until-done``, plus 2 s), on SIGINT/SIGTERM or after
-MAX_WALL_S. Prints ``matched`` once an observer's publishers are matched on every observer topic.
+twin's coordinator reports done and the observer (started with ``exit_with_twin``) has gone,
+with everything it sent before (``--until-done``), on SIGINT/SIGTERM or after MAX_WALL_S (an
+outer bound). Prints ``matched`` once an observer's publishers are matched on every observer
+topic, and ``diag NAME JSON`` for every per-signal diagnostics status of the observer.
 With ``--record BAG`` it also records the measurement topics ``NS/measured/*``
 into a rosbag2 MCAP folder (rosbags). Prints ``ready`` once its subscriptions exist.
 """
@@ -15,6 +17,7 @@ import sys
 import time
 
 import rclpy
+import rclpy.executors
 from rclpy.node import Node
 
 from copd_twin.streams import ros
@@ -47,7 +50,10 @@ def main():
 
     def on_diag(m):
         for s in m.status:
-            data["diagnostics"][s.name] = {kv.key: kv.value for kv in s.values}
+            values = {kv.key: kv.value for kv in s.values}
+            data["diagnostics"][s.name] = values
+            if s.name.startswith("observer/"):
+                print(f"diag {s.name} {json.dumps(values)}", flush=True)
 
     def on_status(m):
         if m.key == "clock" and json.loads(m.value).get("state") == "done" and not done:
@@ -69,7 +75,8 @@ def main():
         if not matched and all(sub.get_publisher_count() > 0 for sub in obs_subs):
             matched = True
             print("matched", flush=True)        # an observer publishes to every topic
-        if until_done and done and time.monotonic() - done[0] > 2.0:
+        if until_done and done and matched and observer_gone(obs_subs):
+            drain(node)
             break
     with open(out, "w") as f:
         json.dump(data, f)
@@ -77,6 +84,24 @@ def main():
         writer.close()
     node.destroy_node()
     rclpy.try_shutdown()
+
+
+def observer_gone(subs):
+    """The observer has left (its writers are unmatched): it exits after the twin's end."""
+    return all(sub.get_publisher_count() == 0 for sub in subs)
+
+
+def drain(node, quiet=0.5):
+    """Take what is still queued: spin until nothing came for ``quiet`` s (samples a writer sent
+    before it left are delivered before its removal in practice; this is the margin)."""
+    executor = rclpy.executors.SingleThreadedExecutor()
+    executor.add_node(node)
+    while True:
+        t = time.monotonic()
+        executor.spin_once(timeout_sec=quiet)
+        if time.monotonic() - t >= quiet:
+            break
+    executor.remove_node(node)
 
 
 def record_measurements(node, path):

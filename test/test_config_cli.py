@@ -10,6 +10,7 @@ from copd_twin.model.config import (ConfigError, apply_overrides, load_params, l
                                     save_params, save_scenario, presets)
 from copd_twin.model.glossary import GLOSSARY
 from copd_twin.model.params import Params
+from waiting import scaled
 
 
 def test_yaml_round_trip(tmp_path):
@@ -81,7 +82,7 @@ def test_glossary_covers_every_monitor_and_signal():
 
 def _cli(*args):
     return subprocess.run([sys.executable, "-m", "copd_twin.cli", *args], capture_output=True,
-                          text=True, timeout=300)
+                          text=True, timeout=scaled(300))
 
 
 def test_cli_simulate_json_and_csv(tmp_path):

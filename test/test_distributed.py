@@ -6,7 +6,6 @@ every comparison is the in-process :class:`copd_twin.model.loop.ClosedLoop` of t
 the nodes only move the same arrays over DDS, so the results must be bit-identical.
 """
 import os
-import re
 import signal
 import subprocess
 import textwrap
@@ -18,16 +17,19 @@ import numpy as np
 import pytest
 
 from conftest import REPO_ROOT, VENV, run_python
+from recordings import flushed_windows
+from waiting import finish, scaled, wait_for_line, wait_until
 
 COPD_TWIN = str(VENV / 'bin' / 'copd-twin')
-LAUNCH_TIMEOUT = 120.0      # s, one launch (start-up of 6 processes is 5-10 s on 2 cores)
+LAUNCH_TIMEOUT = 180.0      # s, outer bound of one launch (start-up of 6 processes is 5-10 s on
+#                             2 cores; scaled by COPD_TWIN_TIMEOUT_FACTOR)
 
 
 # --- helpers -----------------------------------------------------------------------------------
 def launch(env, *args, timeout=LAUNCH_TIMEOUT):
     """Run `copd-twin launch ARGS --no-viz` to the end; return the CompletedProcess."""
     return subprocess.run([COPD_TWIN, 'launch', *args, '--no-viz'], env=env, cwd=REPO_ROOT,
-                          capture_output=True, text=True, timeout=timeout,
+                          capture_output=True, text=True, timeout=scaled(timeout),
                           stdin=subprocess.DEVNULL)
 
 
@@ -123,31 +125,13 @@ def cpu_seconds(pid):
     return (int(fields[11]) + int(fields[12])) / os.sysconf('SC_CLK_TCK')
 
 
-def wait_for_line(proc, pattern, timeout):
-    """Read proc.stdout until a line matches; return the lines read (fails on timeout/exit)."""
-    lines = []
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        line = proc.stdout.readline()
-        if not line:
-            if proc.poll() is not None:
-                break
-            continue
-        lines.append(line)
-        if re.search(pattern, line):
-            return lines
-    pytest.fail(f'no line matching {pattern!r} within {timeout} s:\n' + ''.join(lines))
-
-
 # --- (a) equivalence ---------------------------------------------------------------------------
 def test_lockstep_run_is_bit_identical_to_the_in_process_loop(ros_env, tmp_path):
     """60 s lockstep on the healthy preset, recorded, equals ClosedLoop window by window."""
     from copd_twin.model.config import load_params, load_scenario
     bag = tmp_path / 'x.mcap'
-    t0 = time.monotonic()
     res = launch(ros_env, '--duration', '60', '--mode', 'lockstep', '--preset', 'healthy',
                  '--record', str(bag))
-    wall = time.monotonic() - t0
     assert res.returncode == 0, res.stdout + res.stderr
     assert bag.is_file() and not Path(str(bag) + '.part').exists()
     windows, other = read_bag(bag)
@@ -165,7 +149,6 @@ def test_lockstep_run_is_bit_identical_to_the_in_process_loop(ros_env, tmp_path)
     for node in ('clock', 'sensor', 'controller', 'actuator', 'process', 'recorder'):
         assert f'[{node}] ' in res.stdout
     assert 'Traceback' not in res.stdout + res.stderr
-    print(f'60 s lockstep + recording: {wall:.1f} s wall for the whole launch')
 
 
 # --- (b) a node alone waits; bad windows are rejected, never fatal -------------------------------
@@ -185,7 +168,7 @@ INJECT = textwrap.dedent('''
             if s.name == '/sensor':
                 last.update({kv.key: kv.value for kv in s.values})
     node.create_subscription(DiagnosticArray, 'diagnostics', on_diag, 100)
-    deadline = time.time() + 15
+    deadline = time.time() + 60
     while pub.get_subscription_count() < 1 and time.time() < deadline:
         rclpy.spin_once(node, timeout_sec=0.05)
     def window(index, n=1000, value=40.0, period=0.001):
@@ -216,15 +199,16 @@ def test_node_alone_waits_idle_and_rejects_bad_windows(ros_env, venv_python):
                             cwd='/', stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True, stdin=subprocess.DEVNULL)
     try:
-        wait_for_line(proc, r'sensor block ready', 30)
+        wait_for_line(proc, r'sensor block ready', 60)
         cpu0, t0 = cpu_seconds(proc.pid), time.monotonic()
-        time.sleep(3.0)
+        # malformed, out-of-order and duplicate windows: rejected and counted, node lives on
+        res = run_python(venv_python, INJECT, ros_env, timeout=120)
+        assert res.returncode == 0, res.stderr
         assert proc.poll() is None, 'the sensor exited while waiting for a coordinator'
+        # meanwhile (the injector's start-up and run, seconds) the waiting sensor idled
         load = (cpu_seconds(proc.pid) - cpu0) / (time.monotonic() - t0)
         assert load < 0.2, f'the waiting sensor uses {load:.0%} of a core'
-        # malformed, out-of-order and duplicate windows: rejected and counted, node lives on
-        res = run_python(venv_python, INJECT, ros_env, timeout=40)
-        assert res.returncode == 0, res.stderr
+
         import json
         diag = json.loads(res.stdout.strip().splitlines()[-1])
         assert diag.get('count.wrong_n_samples') == '1', diag
@@ -237,7 +221,7 @@ def test_node_alone_waits_idle_and_rejects_bad_windows(ros_env, venv_python):
         assert proc.poll() is None
     finally:
         proc.send_signal(signal.SIGINT)
-        out, _ = proc.communicate(timeout=20)
+        out = finish(proc, 60)
     assert proc.returncode == 128 + signal.SIGINT, out
     assert 'Traceback' not in out, out
 
@@ -253,7 +237,7 @@ def test_two_namespaced_twins_run_side_by_side_without_crosstalk(ros_env, tmp_pa
              '--record', str(tmp_path / f'{ns}.mcap'), '--no-viz'],
             env=ros_env, cwd=REPO_ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
             text=True, stdin=subprocess.DEVNULL)
-    outs = {ns: p.communicate(timeout=LAUNCH_TIMEOUT)[0] for ns, p in procs.items()}
+    outs = {ns: finish(p, LAUNCH_TIMEOUT) for ns, p in procs.items()}
     for ns, p in procs.items():
         assert p.returncode == 0, outs[ns]
         assert f'[{ns}/clock] ' in outs[ns]
@@ -287,11 +271,8 @@ def test_launcher_fails_when_a_node_is_killed(ros_env):
         assert len(nodes) == 5, nodes
         victim = next(pid for pid, cmd in nodes.items() if 'controller_node' in cmd)
         os.kill(victim, signal.SIGKILL)
-        out, _ = proc.communicate(timeout=40)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
+        out = finish(proc, 90)
     assert proc.returncode == 1, out
     assert 'controller died (exit status killed by SIGKILL)' in out, out
     # the others were stopped (and reaped), not left behind
@@ -310,13 +291,11 @@ def test_sigterm_stops_every_node_and_closes_the_bag(ros_env, tmp_path):
         wait_for_line(proc, r'running \d+ windows', 60)
         nodes = {pid: cmd for pid, cmd in children_of(proc.pid).items() if '_node' in cmd}
         assert len(nodes) == 6, nodes
-        time.sleep(2.5)
+        wait_until(lambda: flushed_windows(str(bag) + '.part') >= 2, 60,
+                   'the recorder flushing 2 windows')
         proc.send_signal(signal.SIGTERM)
-        out, _ = proc.communicate(timeout=40)
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
+        out = finish(proc, 90)
     assert proc.returncode == 128 + signal.SIGTERM, out
     assert 'Traceback' not in out and 'died' not in out, out
     left = [nodes[pid] for pid in nodes if Path(f'/proc/{pid}').exists()]

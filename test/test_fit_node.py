@@ -9,7 +9,6 @@ the clean ``ros_env`` with a namespace of its own.
 
 import json
 import os
-import subprocess
 import textwrap
 
 import pytest
@@ -22,18 +21,19 @@ PUBLISHER = textwrap.dedent("""
     import math, sys, time
     import rclpy
     from rclpy.node import Node
+    from rclpy.duration import Duration
     from copd_twin.fit.data import read_vital_signs
     from copd_twin.streams import ros
+    sys.path.insert(0, "test")
+    from streams_helpers import wait_for_subscribers
+    from waiting import scaled
     ns, path = sys.argv[1], sys.argv[2]
     rclpy.init()
     node = Node("vitals", namespace="/" + ns)
     devs = ("pulse_oximetry", "capnography", "heart_rate", "pulmonary_artery_pressure")
     pubs = {d: node.create_publisher(ros.device_class(d), "measured/" + d, ros.QOS_MEASURED)
             for d in devs}
-    t0 = time.monotonic()
-    while any(p.get_subscription_count() == 0 for p in pubs.values()):
-        assert time.monotonic() - t0 < 30, "the fit node never subscribed"
-        time.sleep(0.1)
+    wait_for_subscribers(node, pubs.values())        # the fit node
     vs = read_vital_signs(path)
     s = vs.signals
     for i, t in enumerate(vs.t):
@@ -46,9 +46,10 @@ PUBLISHER = textwrap.dedent("""
         m.header.stamp = ros.to_time(t); pubs["heart_rate"].publish(m)
         m = ros.device_class("pulmonary_artery_pressure")(mean=s["p_pa"][i])
         m.header.stamp = ros.to_time(t); pubs["pulmonary_artery_pressure"].publish(m)
-        time.sleep(0.003)
+        time.sleep(0.003)        # a device's pace (the reader keeps 200 per topic)
+    for p in pubs.values():      # everything delivered before the device leaves
+        assert p.wait_for_all_acked(Duration(seconds=scaled(30)))
     print("published", len(vs.t), flush=True)
-    time.sleep(3.0)
     node.destroy_node(); rclpy.shutdown()
 """)
 
@@ -103,14 +104,9 @@ def test_fit_node_estimates_publishes_and_pushes(procs, tmp_path):
                       "-p", f"log_file:={log}", "-p", "targets:=[controller,process,actuator]")
     procs.wait_line(fit, "fit node ready")
     pub = procs.start("-c", PUBLISHER, ns, str(csv))
-    out, _ = pub.communicate(timeout=120)
-    assert pub.returncode == 0, out[-2000:]
-    try:
-        out, _ = fit.communicate(timeout=240)
-    except subprocess.TimeoutExpired:
-        pytest.fail("the fit node did not finish its two updates")
-    assert fit.returncode == 0, out[-3000:]
-    assert out.count("update ") >= 2
+    assert procs.wait(pub, 120) == 0, pub.output[-2000:]
+    assert procs.wait(fit, 240) == 0, fit.output[-3000:]      # after its two updates
+    assert fit.output.count("update ") >= 2
 
     ups = [json.loads(line) for line in log.read_text().splitlines()]
     assert len(ups) == 2
@@ -145,6 +141,9 @@ SPIROMETER = textwrap.dedent("""
     from copd_twin.model.params import Params
     from copd_twin.model.scenario import spirometry_test
     from copd_twin.streams import ros
+    sys.path.insert(0, "test")
+    from streams_helpers import wait_for_subscribers
+    from waiting import scaled
     ns, alpha = sys.argv[1], float(sys.argv[2])
     tr = simulate(Params().replace(lungs={"alpha": alpha}), spirometry_test())
     rng = np.random.default_rng(5)
@@ -155,10 +154,7 @@ SPIROMETER = textwrap.dedent("""
     node = Node("spirometer", namespace="/" + ns)
     pub = node.create_publisher(ros.device_class("spirometry"), "measured/spirometry",
                                 ros.QOS_MEASURED)
-    t0 = time.monotonic()
-    while pub.get_subscription_count() == 0:
-        assert time.monotonic() - t0 < 30, "no fit node"
-        time.sleep(0.05)
+    wait_for_subscribers(node, [pub])                        # the fit node
     nan = float("nan")
     for i in range(0, t.size, 10):                           # 0.1 s per message
         m = ros.device_class("spirometry")(sample_period=0.01, fev1=nan, fvc=nan)
@@ -167,7 +163,7 @@ SPIROMETER = textwrap.dedent("""
         m.volume = ros.as_array(v[i:i + 10])
         pub.publish(m)
         time.sleep(0.002)
-    pub.wait_for_all_acked(Duration(seconds=5))
+    assert pub.wait_for_all_acked(Duration(seconds=scaled(30)))
     print("streamed", t.size, flush=True)
 """)
 
@@ -186,13 +182,8 @@ def test_fit_node_fits_a_streamed_forced_manoeuvre_and_pushes_alpha(procs, tmp_p
                       "-p", f"log_file:={log}", "-p", "targets:=[process]")
     procs.wait_line(fit, "fit node ready")
     pub = procs.start("-c", SPIROMETER, ns, "0.4")
-    out, _ = pub.communicate(timeout=120)
-    assert pub.returncode == 0, out[-2000:]
-    try:
-        out, _ = fit.communicate(timeout=120)
-    except subprocess.TimeoutExpired:
-        pytest.fail("the fit node did not fit the manoeuvre")
-    assert fit.returncode == 0, out[-3000:]
+    assert procs.wait(pub, 120) == 0, pub.output[-2000:]
+    assert procs.wait(fit, 120) == 0, fit.output[-3000:]      # after its fit
     (up,) = [json.loads(line) for line in log.read_text().splitlines()]
     e = up["estimates"]
     assert e["lungs.alpha"]["identifiable"] and abs(e["lungs.alpha"]["value"] - 0.4) <= 0.02

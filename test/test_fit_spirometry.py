@@ -21,6 +21,7 @@ from copd_twin.model.analysis import spirometry
 from copd_twin.model.loop import simulate
 from copd_twin.model.params import Params
 from copd_twin.model.scenario import spirometry_test
+from waiting import scaled
 
 SCALE = {"lungs.alpha": 0.2, "lungs.E_T": 2.5, "lungs.V_0": 1.0}
 COPD = {"alpha": 0.205, "E_T": 2.75, "V_0": 1.06}
@@ -103,7 +104,7 @@ def test_cli_fit_spirometry(tmp_path, capsys):
     # the module entry point, as a user runs it
     out = subprocess.run([sys.executable, "-m", "copd_twin.fit", "spirometry", str(csv),
                           "--json", "--figure", str(png)],
-                         check=True, capture_output=True, text=True, timeout=120)
+                         check=True, capture_output=True, text=True, timeout=scaled(120))
     d = json.loads(out.stdout)
     alpha = d["parameters"]["estimates"]["lungs.alpha"]
     assert alpha["lo"] <= alpha["value"] <= alpha["hi"]

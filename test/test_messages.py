@@ -8,12 +8,12 @@ import pathlib
 import re
 import subprocess
 import textwrap
-import time
 
 from conftest import REPO_ROOT, run_python
+from waiting import scaled
 
 MSG_DIR = REPO_ROOT / 'msg'
-TIMEOUT = 20.0  # s, for each subprocess
+TIMEOUT = scaled(60.0)  # s, outer bound for each subprocess
 
 # rosidl's C type of a .msg field type, as reported by get_fields_and_field_types()
 _PRIMITIVES = {'float64': 'double', 'float32': 'float', 'string': 'string'}
@@ -55,7 +55,7 @@ def test_generated_types_match_msg_files(venv_python, ros_env):
         assert 'PYTHONPATH' not in os.environ and 'AMENT_PREFIX_PATH' not in os.environ
         print(json.dumps({{n: getattr(m, n).get_fields_and_field_types() for n in {names!r}}}))
     """)
-    proc = run_python(venv_python, code, ros_env, timeout=TIMEOUT)
+    proc = run_python(venv_python, code, ros_env, timeout=60.0)
     assert proc.returncode == 0, proc.stderr
     got = json.loads(proc.stdout.strip().splitlines()[-1])
     for name in names:
@@ -126,7 +126,6 @@ finally:
 
 def test_blood_gases_pub_sub_over_dds(venv_python, ros_env):
     """A BloodGases message filled from numpy arrays crosses between two processes."""
-    start = time.monotonic()
     sub = subprocess.Popen([venv_python, '-c', _SUBSCRIBER, str(TIMEOUT - 5)], env=ros_env,
                            cwd='/', stdin=subprocess.DEVNULL, stdout=subprocess.PIPE,
                            stderr=subprocess.PIPE, text=True)
@@ -139,7 +138,7 @@ def test_blood_gases_pub_sub_over_dds(venv_python, ros_env):
         for proc in (sub, pub):
             if proc.poll() is None:
                 proc.terminate()
-        pub_err = pub.communicate(timeout=10)[1]
+        pub_err = pub.communicate(timeout=scaled(30))[1]
         if sub.poll() is None:
             sub.kill()
     assert sub.returncode == 0, f'subscriber: {err}\npublisher: {pub_err}'
@@ -157,7 +156,6 @@ def test_blood_gases_pub_sub_over_dds(venv_python, ros_env):
     np.testing.assert_array_equal(got['p_co2_b'], 48.0 - t)
     np.testing.assert_array_equal(got['hco3_b'], np.full(n, 0.0255))
     np.testing.assert_array_equal(got['arterial_delay'], np.full(n, 7.5))
-    assert time.monotonic() - start < TIMEOUT
 
 
 def test_ros_env_is_clean_and_isolated(ros_env):

@@ -4,32 +4,32 @@ rosbags' AnyReader with their custom types."""
 
 import subprocess
 import textwrap
-import time
 
 from conftest import REPO_ROOT, VENV
-from test_distributed import read_bag, wait_for_line
+from test_distributed import read_bag
+from waiting import finish
 
 PUBLISHER = textwrap.dedent("""
-    import sys, time
+    import sys
     import rclpy
+    from rclpy.duration import Duration
     from copd_twin_msgs.msg import PulseOximetry
     from copd_twin.streams.ros import QOS_MEASURED
     sys.path.insert(0, "test")
-    from streams_helpers import follow_clock
+    from streams_helpers import follow_clock, wait_for_subscribers
+    from waiting import scaled
     rclpy.init()
     node = rclpy.create_node("oximeter")
     pub = node.create_publisher(PulseOximetry, f"/{sys.argv[1]}/measured/pulse_oximetry",
                                 QOS_MEASURED)
     wait_until = follow_clock(node, sys.argv[1])
-    deadline = time.monotonic() + 20
-    while pub.get_subscription_count() < 2 and time.monotonic() < deadline:  # recorder, observer
-        rclpy.spin_once(node, timeout_sec=0.05)
+    wait_for_subscribers(node, [pub], n=2)        # the recorder and the observer
     for i, spo2 in enumerate((97.0, 95.0, 93.0)):
-        wait_until(2 + i, timeout=20)                           # a device stamps with the clock
+        wait_until(2 + i)                         # a device stamps with the twin's clock
         m = PulseOximetry(spo2=spo2, pulse_rate=70.0 + i)
         m.header.stamp.sec = 2 + i
         pub.publish(m)
-    time.sleep(1.0)
+    assert pub.wait_for_all_acked(Duration(seconds=scaled(30)))
     node.destroy_node()
     rclpy.try_shutdown()
 """)
@@ -38,21 +38,25 @@ PUBLISHER = textwrap.dedent("""
 def test_measurement_streams_are_recorded_with_the_twin(ros_env, tmp_path):
     ns = "recstreams"
     bag = tmp_path / "session.mcap"
+    # the oximeter first: it follows the twin's clock from its start, and its readings at
+    # 2-4 s are sent once the recorder and the observer (participants) are matched
+    pub = subprocess.Popen([str(VENV / "bin" / "python"), "-c", PUBLISHER, ns], env=ros_env,
+                           cwd=REPO_ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                           stdin=subprocess.DEVNULL, text=True)
     launch = subprocess.Popen(
         [str(VENV / "bin" / "copd-twin"), "launch", "--duration", "12", "--mode", "realtime",
          "--rate", "2", "--namespace", ns, "--record", str(bag), "--no-viz", "--observe"],
         env=ros_env, cwd=REPO_ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
         stdin=subprocess.DEVNULL, text=True)
     try:
-        wait_for_line(launch, r"running \d+ windows", 90)
-        pub = subprocess.run([str(VENV / "bin" / "python"), "-c", PUBLISHER, ns], env=ros_env,
-                             cwd=REPO_ROOT, capture_output=True, text=True, timeout=60)
-        assert pub.returncode == 0, pub.stderr[-2000:]
-        out, _ = launch.communicate(timeout=90)
+        pub_out = finish(pub, 120)
+        out = finish(launch, 120)
     finally:
-        if launch.poll() is None:
-            launch.kill()
-            time.sleep(0.5)
+        for p in (pub, launch):
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+    assert pub.returncode == 0, pub_out[-2000:]
     assert launch.returncode == 0, out[-3000:]
     windows, other = read_bag(bag)
     readings = other[f"/{ns}/measured/pulse_oximetry"]

@@ -1,6 +1,8 @@
 """Reliability of the distributed twin: supervision and restarts, liveness, recording safety.
 
-Each test is one launch (start-up of 6 processes is 5-10 s on 2 cores), kept short.
+Each test is one launch (start-up of 6 processes is 5-10 s on 2 cores), kept short. Faults
+are injected when the run has reached a stated point (a block's checkpoint at window k, a file
+holding data), never after a guessed time: see waiting.py.
 """
 import json
 import os
@@ -8,16 +10,18 @@ import re
 import signal
 import subprocess
 import textwrap
-import time
 from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+import yaml
+
 from conftest import REPO_ROOT
-from test_distributed import (COPD_TWIN, children_of, compare_with_in_process, read_bag,
-                              wait_for_line)
+from recordings import complete_windows, flushed_windows, read_partial
+from test_distributed import COPD_TWIN, children_of, compare_with_in_process, read_bag
+from waiting import finish, wait_for_line, wait_until
 
 
 def node_pid(launcher_pid, name):
@@ -27,6 +31,7 @@ def node_pid(launcher_pid, name):
 
 
 def start(env, *args):
+    """`copd-twin launch ARGS --no-viz` in the background (its output read by waiting.py)."""
     return subprocess.Popen([COPD_TWIN, 'launch', *args, '--no-viz'], env=env, cwd=REPO_ROOT,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             stdin=subprocess.DEVNULL)
@@ -42,24 +47,29 @@ def checkpoint_window(path):
         return None
 
 
-def wait_for_window(path, k, timeout=30):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
+def wait_for_window(path, k, timeout=60):
+    """Wait until the block checkpoint ``path`` says window k has been advanced."""
+    def reached():
         got = checkpoint_window(path)
-        if got is not None and got >= k:
-            return got
-        time.sleep(0.05)
-    raise AssertionError(f'{path} did not reach window {k} within {timeout} s')
+        return got if got is not None and got >= k else None
+    return wait_until(reached, timeout, f'{path} reaching window {k}')
 
 
-def finish(proc, lines, timeout=90):
-    try:
-        out, _ = proc.communicate(timeout=timeout)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.communicate()
-    return ''.join(lines) + out
+def checkpoint_file(launcher_pid, name):
+    """The checkpoint a running launch's node ``name`` writes (from its parameter file)."""
+    cmd = children_of(launcher_pid)[node_pid(launcher_pid, name)].split()
+    for i, arg in enumerate(cmd[:-1]):          # config/<name>.yaml, then the launch's own
+        if arg == '--params-file':
+            params = yaml.safe_load(Path(cmd[i + 1]).read_text()) or {}
+            params = next(iter(params.values()), {}).get('ros__parameters', {})
+            if 'checkpoint_dir' in params:
+                return Path(params['checkpoint_dir']) / f'{name}.npz'
+    raise AssertionError(f'no checkpoint_dir for {name} in the parameter files of {cmd}')
+
+
+def wait_for_sim_time(proc, t, block='controller'):
+    """Wait until the launch's ``block`` has advanced the window ending at sim time t (s)."""
+    wait_for_window(checkpoint_file(proc.pid, block), int(t))
 
 
 # --- 1. supervision: kill -9 of every block once, the run equals ClosedLoop ----------------------
@@ -67,23 +77,20 @@ def test_kill9_of_each_block_restarts_from_checkpoint_and_equals_in_process(ros_
     from copd_twin.model.config import load_params, load_scenario
     bag = tmp_path / 'killed.mcap'
     n = 200
-    t0 = time.monotonic()
     proc = start(ros_env, '--duration', str(n), '--mode', 'lockstep', '--record', str(bag))
-    lines = []
     try:
-        lines += wait_for_line(proc, r'running \d+ windows', 60)
-        time.sleep(0.5)
+        wait_for_line(proc, r'running \d+ windows', 60)
+        wait_for_sim_time(proc, 2, 'sensor')
         killed_at = {}
         for name in ('sensor', 'controller', 'actuator', 'process'):
             os.kill(node_pid(proc.pid, name), signal.SIGKILL)
-            lines += wait_for_line(proc, rf'\[{name}\] .*restored from .*next window', 40)
-            m = re.search(r'restored from (\S+): next window (\d+)', lines[-1])
+            line = wait_for_line(proc, rf'\[{name}\] .*restored from .*next window', 60)[-1]
+            m = re.search(r'restored from (\S+): next window (\d+)', line)
             killed_at[name] = int(m.group(2))
             # the restarted block takes part again: 10 more windows before the next kill
             wait_for_window(m.group(1), killed_at[name] + 10)
     finally:
-        out = finish(proc, lines)
-    wall = time.monotonic() - t0
+        out = finish(proc, 180)
     assert proc.returncode == 0, out
     for name in ('sensor', 'controller', 'actuator', 'process'):
         assert f'{name} died (exit status killed by SIGKILL); restarting in 0.5 s' in out, out
@@ -95,8 +102,7 @@ def test_kill9_of_each_block_restarts_from_checkpoint_and_equals_in_process(ros_
     assert not bad, '\n'.join(bad[:20])
     clock = [m.clock.sec + m.clock.nanosec * 1e-9 for _, m in other['/clock']]
     assert clock[-1] == float(n) and np.all(np.diff(clock) > 0)
-    print(f'kill -9 of 4 blocks in a {n} s lockstep run: {wall:.1f} s wall; restored at '
-          f'windows {killed_at}')
+    print(f'kill -9 of 4 blocks in a {n} s lockstep run: restored at windows {killed_at}')
 
 
 # --- 2. liveness: SIGSTOP of a block is reported, the realtime twin keeps running, recovers -----
@@ -106,22 +112,18 @@ def test_sigstopped_block_is_reported_missing_and_the_run_recovers(ros_env, tmp_
     n = 40
     proc = start(ros_env, '--duration', str(n), '--mode', 'realtime', '--rate', '4',
                  '--record', str(bag))
-    lines = []
     try:
-        lines += wait_for_line(proc, r'running \d+ windows', 60)
-        time.sleep(2.0)
+        wait_for_line(proc, r'running \d+ windows', 60)
+        wait_for_sim_time(proc, 8)
         victim = node_pid(proc.pid, 'controller')
         os.kill(victim, signal.SIGSTOP)
-        t_stop = time.monotonic()
-        try:
-            lines += wait_for_line(proc, r'\[clock\] .*controller missing', 10)
-            detected = time.monotonic() - t_stop
-            time.sleep(max(0.0, 3.5 - detected))
+        try:   # held stopped until the coordinator has seen it (by then windows are late)
+            wait_for_line(proc, r'\[clock\] .*controller missing', 60)
         finally:
             os.kill(victim, signal.SIGCONT)
-        lines += wait_for_line(proc, r'\[clock\] .*controller is back', 10)
+        wait_for_line(proc, r'\[clock\] .*controller is back', 60)
     finally:
-        out = finish(proc, lines)
+        out = finish(proc, 120)
     assert proc.returncode == 0, out
     assert 'died' not in out and 'Traceback' not in out, out
     windows, other = read_bag(bag)
@@ -135,8 +137,8 @@ def test_sigstopped_block_is_reported_missing_and_the_run_recovers(ros_env, tmp_
     assert int(messages[-1][2]['late.controller']) > 0 and messages[-1][2]['stale'] == ''
     bad = compare_with_in_process(windows, load_params('healthy'), load_scenario(None), n)
     assert not bad, '\n'.join(bad[:20])
-    print(f'SIGSTOP 3.5 s of the controller, realtime x4: detected after {detected:.1f} s, '
-          f'late windows {messages[-1][2]["late.controller"]}')
+    print(f'SIGSTOP of the controller until reported missing, realtime x4: late windows '
+          f'{messages[-1][2]["late.controller"]}')
 
 
 # --- 3. configuration errors through `copd-twin launch`: one line, file, key, range -----------
@@ -181,58 +183,21 @@ def test_launch_refuses_invalid_config_files_in_one_line(ros_env, venv_python, t
 
 
 # --- 4. recording safety: kill -9 of the recorder ---------------------------------------------
-def read_partial(part_dir):
-    """{topic: {index: msg}} of the window topics in the MCAP a killed recorder left in
-    ``FILE.part/``: read record by record up to where the file ends (no summary)."""
-    from mcap.exceptions import McapError
-    from mcap.records import Channel, Message, Schema
-    from mcap.stream_reader import StreamReader
-    from copd_twin.nodes.recorder_node import make_typestore
-    store = make_typestore()
-    (path,) = Path(part_dir).glob('*.mcap')
-    channels, schemas, windows, ended = {}, {}, defaultdict(dict), None
-    with open(path, 'rb') as f:
-        try:
-            for rec in StreamReader(f, emit_chunks=False).records:
-                if isinstance(rec, Schema):
-                    schemas[rec.id] = rec.name
-                elif isinstance(rec, Channel):
-                    channels[rec.id] = (rec.topic, schemas[rec.schema_id])
-                elif isinstance(rec, Message):
-                    topic, msgtype = channels[rec.channel_id]
-                    msg = store.deserialize_cdr(rec.data, msgtype)
-                    if hasattr(msg, 'window'):
-                        windows[topic][msg.window.index] = msg
-        except (McapError, EOFError) as e:        # the unflushed tail and the summary
-            ended = type(e).__name__
-    return windows, ended
-
-
-def complete_windows(windows):
-    """Windows 0..n-1 present on every loop / monitor topic (blood gases up to n)."""
-    def prefix(d):
-        k = 0
-        while k in d:
-            k += 1
-        return k
-    n = min(prefix(d) - (1 if t == '/blood_gases' else 0) for t, d in windows.items())
-    return max(n, 0)
-
-
 def test_kill9_of_the_recorder_leaves_a_readable_file_and_recording_goes_on(ros_env,
                                                                            tmp_path):
     from copd_twin.model.config import load_params, load_scenario
     bag = tmp_path / 'r.mcap'
-    n, rate, t_kill = 24, 2.0, 4.0
+    n, rate = 40, 2.0
     proc = start(ros_env, '--duration', str(n), '--mode', 'realtime', '--rate', str(rate),
                  '--record', str(bag))
-    lines = []
     try:
-        lines += wait_for_line(proc, r'running \d+ windows', 60)
-        time.sleep(t_kill)
+        wait_for_line(proc, r'running \d+ windows', 60)
+        # killed once it has flushed a few complete windows to disk: those must survive
+        k_flushed = wait_until(lambda: flushed_windows(str(bag) + '.part') >= 4, 60,
+                               'the recorder flushing 4 windows')
         os.kill(node_pid(proc.pid, 'recorder'), signal.SIGKILL)
     finally:
-        out = finish(proc, lines)
+        out = finish(proc, 120)
     assert proc.returncode == 0, out                 # the twin survived the recorder crash
     assert 'recorder died (exit status killed by SIGKILL); restarting in 0.5 s' in out, out
     assert f'recording continues in {tmp_path}/r.1.mcap' in out, out
@@ -240,9 +205,7 @@ def test_kill9_of_the_recorder_leaves_a_readable_file_and_recording_goes_on(ros_
     part, ended = read_partial(str(bag) + '.part')
     assert ended is not None and not bag.exists()
     k_part = complete_windows(part)
-    # bound: at most flush_period (1 s wall) = rate sim s lost, + 2 s wall of slack for the
-    # pipe that told us 'running' and a loaded machine
-    assert k_part >= rate * (t_kill - 1.0 - 2.0), (k_part, out)
+    assert k_part >= k_flushed, (k_part, k_flushed, out)     # nothing flushed was lost
     # the new segment: a complete bag, from when the recorder was back to the end
     seg, _ = read_bag(tmp_path / 'r.1.mcap')
     first = min(seg['/sensed_gases'])
@@ -263,8 +226,8 @@ def test_kill9_of_the_recorder_leaves_a_readable_file_and_recording_goes_on(ros_
         return k_part <= k <= (min(firsts) if firsts else n)
     wrong = [b for b in bad if not allowed(b)]
     assert not wrong, '\n'.join(wrong[:20])
-    print(f'recorder killed at ~{t_kill * rate:g} s sim (realtime x{rate:g}): first segment '
-          f'holds windows 0-{k_part - 1}, new segment {first}-{n - 1} '
+    print(f'recorder killed after flushing {k_flushed} windows (realtime x{rate:g}): first '
+          f'segment holds windows 0-{k_part - 1}, new segment {first}-{n - 1} '
           f'(gap of {first - k_part} windows = the restart)')
 
 
@@ -282,14 +245,20 @@ def test_kill9_of_the_viz_restarts_it_into_the_same_recording(ros_env, tmp_path)
                              '--rate', '4', '--rerun-save', str(rrd), '--no-viewer'],
                             env=ros_env, cwd=REPO_ROOT, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True, stdin=subprocess.DEVNULL)
-    lines = []
+    path = '/process/circulation/systemic_pressure'
+
+    def saved_until():          # sim time of the last systemic pressure the viz has saved
+        try:
+            return read_rrd(rrd)[0][path][2]
+        except Exception:       # no file yet, or a chunk being written: not there yet
+            return 0.0
     try:
-        lines += wait_for_line(proc, r'running \d+ windows', 60)
-        time.sleep(2.0)
+        wait_for_line(proc, r'running \d+ windows', 60)
+        wait_until(lambda: saved_until() > 2.0, 90, 'the viz saving 2 s of sim time')
         os.kill(node_pid(proc.pid, 'viz'), signal.SIGKILL)
-        lines += wait_for_line(proc, r'restarted viz', 30)
+        wait_for_line(proc, r'restarted viz', 60)
     finally:
-        out = finish(proc, lines)
+        out = finish(proc, 120)
     assert proc.returncode == 0, out
     assert 'viz died (exit status killed by SIGKILL); restarting in 0.5 s' in out, out
     assert f'the Rerun recording continues in {tmp_path}/live.1.rrd' in out, out
@@ -298,7 +267,6 @@ def test_kill9_of_the_viz_restarts_it_into_the_same_recording(ros_env, tmp_path)
     assert len(ids) == 1, ids
     before, _ = read_rrd(rrd)                        # up to the viz's last flush
     after, _ = read_rrd(tmp_path / 'live.1.rrd')
-    path = '/process/circulation/systemic_pressure'
     assert before[path][1] == pytest.approx(0.0) and before[path][2] > 2.0
     assert after[path][2] == pytest.approx(n - 1 / 50)    # to the end of the run
     assert after[path][1] > before[path][1]
@@ -311,23 +279,21 @@ def test_kill9_of_the_observer_restarts_it_and_observing_goes_on(ros_env, tmp_pa
     n = 40
     proc = start(ros_env, '--duration', str(n), '--mode', 'realtime', '--rate', '4',
                  '--observe', '--record', str(bag))
-    lines = []
     try:
-        lines += wait_for_line(proc, r'running \d+ windows', 60)
-        time.sleep(2.0)
+        wait_for_line(proc, r'running \d+ windows', 60)
+        wait_for_line(proc, r'\[observer\] .*first prediction', 60)
+        t_kill = checkpoint_window(checkpoint_file(proc.pid, 'process'))
         os.kill(node_pid(proc.pid, 'observer'), signal.SIGKILL)
-        t_kill = time.monotonic()
-        lines += wait_for_line(proc, r'restarted observer', 30)
+        wait_for_line(proc, r'restarted observer', 60)
     finally:
-        out = finish(proc, lines)
+        out = finish(proc, 120)
     assert proc.returncode == 0, out
     assert 'observer died (exit status killed by SIGKILL); restarting in 0.5 s' in out, out
     _, other = read_bag(bag)
     t_pred = sorted(m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
                     for _, m in other['/observer/spo2'] if m.status == m.PREDICTION)
-    assert t_pred and t_pred[0] < 10.0                  # before the kill (~2 s wall = 8 s sim)
+    assert t_pred and t_pred[0] < t_kill                # before the kill
     assert t_pred[-1] > n - 3.0                         # and after the restart, to the end
-    assert time.monotonic() - t_kill < 60
 
 
 # --- 5. several hosts: two network namespaces joined by a veth pair ----------------------------
@@ -383,7 +349,7 @@ def test_twin_split_across_two_hosts_equals_in_process(ros_env, tmp_path, two_ho
              COPD_TWIN, 'launch', '--duration', str(n), '--nodes', nodes, '--no-viz', *extra],
             cwd=REPO_ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
             stdin=subprocess.DEVNULL)
-    outs = {ns: finish(p, [], timeout=90) for ns, p in procs.items()}
+    outs = {ns: finish(p, 120) for ns, p in procs.items()}
     for ns, p in procs.items():
         assert p.returncode == 0, outs[ns]
     assert f'done: {n} s sim' in outs[b]
@@ -412,19 +378,18 @@ def test_sigstopped_block_in_lockstep_holds_the_clock(ros_env):
     """Lockstep: a stopped block is reported missing (clock held: lockstep waits for every
     block by construction), reported back after SIGCONT, and the run completes."""
     proc = start(ros_env, '--duration', '150', '--mode', 'lockstep')
-    lines = []
     try:
-        lines += wait_for_line(proc, r'running \d+ windows', 60)
-        time.sleep(1.0)
+        wait_for_line(proc, r'running \d+ windows', 60)
+        wait_for_sim_time(proc, 5, 'process')
         victim = node_pid(proc.pid, 'process')
         os.kill(victim, signal.SIGSTOP)
         try:
-            lines += wait_for_line(proc, r'\[clock\] .*process missing.*the clock is held', 10)
+            wait_for_line(proc, r'\[clock\] .*process missing.*the clock is held', 60)
         finally:
             os.kill(victim, signal.SIGCONT)
-        lines += wait_for_line(proc, r'\[clock\] .*process is back', 10)
+        wait_for_line(proc, r'\[clock\] .*process is back', 60)
     finally:
-        out = finish(proc, lines)
+        out = finish(proc, 180)
     assert proc.returncode == 0 and 'done: 150 s sim' in out, out
 
 

@@ -7,8 +7,8 @@ of its own. The twin is the distributed one (``copd_twin.launch`` or its nodes b
 import json
 import math
 import os
+import re
 import textwrap
-import time
 
 import pytest
 
@@ -16,17 +16,6 @@ from streams_helpers import SHORT
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 LISTENER = os.path.join(HERE, "streams_listener.py")
-
-
-def wait_ready(p, timeout=30.0, word="ready"):
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < timeout:
-        line = p.stdout.readline()
-        if word in line:
-            return
-        if p.poll() is not None:
-            break
-    pytest.fail(f"{p.name} not ready: {p.stdout.read()[-2000:]}")
 
 
 def ns_args(ns):
@@ -53,10 +42,10 @@ def test_replay_wfdb_into_running_twin(procs, tmp_path):
     ns = f"ws{os.getpid()}"
     out = tmp_path / "listened.json"
     listener = procs.start(LISTENER, ns, str(out), "170", "--until-done", name="listener")
-    wait_ready(listener)
+    procs.wait_line(listener, "ready")
     observer = procs.start("-m", "copd_twin.nodes.observer_node", *ns_args(ns),
                            "-p", "exit_with_twin:=true", name="observer")
-    wait_ready(listener, word="matched")
+    procs.wait_line(listener, "matched")
     # the replay starts at the clock it first sees (later on a loaded machine: up to ~40 s sim
     # at x8); its last SpO2 is 71 s after that, and stale_spo2 needs the silence after it
     twin = procs.start("-m", "copd_twin.launch", "--duration", "150", "--mode", "realtime",
@@ -109,22 +98,21 @@ def test_replay_wfdb_into_running_twin(procs, tmp_path):
 
 
 PUBLISHER = textwrap.dedent("""
-    import math, sys, time, array
+    import math, sys, array
     import rclpy
     from rclpy.node import Node
     from rclpy.duration import Duration
     from copd_twin_msgs.msg import PulseOximetry, ArterialBloodGas, InspiredOxygen, Capnography
     from copd_twin.streams import ros
+    sys.path.insert(0, "test")
+    from streams_helpers import wait_for_subscribers
     ns = sys.argv[1]
     rclpy.init()
     node = Node('device', namespace='/' + ns)
     pubs = {c: node.create_publisher(c, 'measured/' + t, ros.QOS_MEASURED) for c, t in (
         (PulseOximetry, 'pulse_oximetry'), (ArterialBloodGas, 'blood_gas'),
         (InspiredOxygen, 'inspired_o2'), (Capnography, 'capnography'))}
-    t0 = time.monotonic()
-    while any(p.get_subscription_count() == 0 for p in pubs.values()):
-        rclpy.spin_once(node, timeout_sec=0.05)
-        assert time.monotonic() - t0 < 30, 'no observer'
+    wait_for_subscribers(node, pubs.values())        # the observer
     def stamp(m, t):
         m.header.stamp = ros.to_time(t)
         return m
@@ -148,13 +136,21 @@ def test_bad_live_input_is_counted_and_good_input_delivered(procs, tmp_path):
     ns = f"wb{os.getpid()}"
     out = tmp_path / "listened.json"
     listener = procs.start(LISTENER, ns, str(out), "60", name="listener")
-    wait_ready(listener)
+    procs.wait_line(listener, "ready")
     observer = procs.start("-m", "copd_twin.nodes.observer_node", *ns_args(ns),
                            name="observer")
-    wait_ready(listener, word="matched")        # observations cannot be lost to discovery
+    procs.wait_line(listener, "matched")        # observations cannot be lost to discovery
     pub = procs.start("-c", PUBLISHER, ns, name="publisher")
     assert procs.wait(pub, 60) == 0, pub.output[-3000:]
-    time.sleep(2.5)                              # two diagnostics periods
+    # every sample sent has been judged (accepted or rejected) by the observer
+    sent = {"observer/spo2": 8, "observer/pulse_rate": 8, "observer/pao2": 1,
+            "observer/hco3": 1, "observer/ph": 1, "observer/co2": 5}
+    judged = {}
+    while any(judged.get(k, 0) < n for k, n in sent.items()):
+        line = procs.wait_line(listener, "diag ", timeout=60)[-1]
+        _, name, values = line.split(" ", 2)
+        judged[name] = sum(int(v) for k, v in json.loads(values).items()
+                           if k == "accepted" or k.startswith("rejected."))
     assert observer.poll() is None, "the observer died"
     procs.stop(listener)
     procs.stop(observer)
@@ -288,11 +284,22 @@ def test_launch_drive_fio2_from_the_device_setting(procs, tmp_path):
     n = mon[0].window.n_samples
     f = np.concatenate([np.asarray(mon[k].data).reshape(-1, n)[j] for k in range(40)])
     t = np.arange(f.size) * mon[0].window.sample_period
-    assert np.all(f[t < t_set - 1e-9] == 0.21)              # room air until the setting
-    assert np.all(f[t >= np.floor(t_set) + 2.0] == 0.15)    # its window or the next on
+    # the documented rule: from its stamp if the setting arrived before its window (the one
+    # holding the stamp) was advanced, else from the first window advanced after it arrived
+    got = re.search(r"drive/fio2 0.15 stamped ([\d.]+) s, received before window (\d+): "
+                    r"in force from ([\d.]+) s", twin.output)
+    assert got, twin.output[-3000:]
+    stamp, k_recv, told = float(got[1]), int(got[2]), float(got[3])
+    assert stamp == pytest.approx(t_set, abs=5e-4)
+    dt = mon[0].window.sample_period
+    if math.floor(stamp) >= k_recv:
+        expected = math.ceil(stamp / dt - 1e-6) * dt         # the first sample at or after it
+    else:                                                  # boundary t_set = k included
+        expected = float(k_recv)
     assert set(np.unique(f)) == {0.21, 0.15}
     first = t[np.argmax(f == 0.15)]
-    assert first == pytest.approx(t_set, abs=1e-3) or first == np.ceil(t_set)
+    assert first == pytest.approx(expected, abs=1e-9) and told == pytest.approx(first, abs=1e-3)
+    assert np.all(f[t < first - 1e-9] == 0.21) and np.all(f[t >= first - 1e-9] == 0.15)
     gases = windows[f"/{ns}/blood_gases"]
     assert np.mean(gases[39].p_o2_sa) < np.mean(gases[5].p_o2_sa) - 8.0
     # the driven distributed run equals ClosedLoop with the setting as a scenario step
@@ -323,11 +330,11 @@ def run_session(procs, tmp_path, name, source, replay_args, record=None):
     rec = ["--record", str(record)] if record else []
     listener = procs.start(LISTENER, ns, str(out), "170", "--until-done", *rec,
                            name=f"{name} listener")
-    wait_ready(listener)
+    procs.wait_line(listener, "ready")
     observer = procs.start("-m", "copd_twin.nodes.observer_node", *ns_args(ns), "-p",
                            "exit_with_twin:=true", "-p", f"config:={cfg}",
                            name=f"{name} observer")
-    wait_ready(listener, word="matched")
+    procs.wait_line(listener, "matched")
     replay = procs.start("-m", "copd_twin.nodes.replay_node", str(source), "--namespace", ns,
                          "--clock", "sim", "--wait", "90", *replay_args, name=f"{name} replay")
     clock, nodes = start_twin(procs, ns, 90, extra=("observer",), mode="realtime", rate=8.0)

@@ -12,6 +12,7 @@ from streams_helpers import LONG, SHORT, write_bag
 from copd_twin.model.config import ConfigError
 from copd_twin.streams.readings import Reading
 from copd_twin.streams.sources import StreamError, load_mapping, load_recording
+from waiting import scaled
 
 
 def values(rec, signal):
@@ -205,12 +206,12 @@ def test_replay_check_cli(tmp_path):
         sys.exit(main([{str(SHORT)!r}, '--check', '--json']))
     """)
     proc = subprocess.run([str(VENV_PYTHON), "-c", code], capture_output=True, text=True,
-                          timeout=60, cwd=REPO_ROOT)
+                          timeout=scaled(60), cwd=REPO_ROOT)
     assert proc.returncode == 0, proc.stderr
     info = json.loads(proc.stdout)
     assert info["readings"] == 173 and info["accepted"]["spo2"] == 57
     proc = subprocess.run([str(VENV_PYTHON), "-m", "copd_twin.nodes.replay_node",
                            str(tmp_path / "none.csv"), "--check"], capture_output=True,
-                          text=True, timeout=60, cwd=REPO_ROOT)
+                          text=True, timeout=scaled(60), cwd=REPO_ROOT)
     assert proc.returncode == 2 and "cannot read" in proc.stderr
     assert "Traceback" not in proc.stderr

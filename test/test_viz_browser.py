@@ -2,7 +2,7 @@
 only) with a recording of the twin and renders it; the capture is docs/viewer.png (README).
 
 Slow (1.5-2 min: the web viewer renders with a software rasterizer); skipped when chromium is
-not installed (``apt-get install -y chromium``).
+not installed (``.ci/run`` installs it: ``apt-get install -y chromium``).
 """
 import io
 import time
@@ -14,6 +14,7 @@ import pytest
 rr = pytest.importorskip("rerun")
 
 from cdp import Browser, chromium_path  # noqa: E402
+from waiting import scaled  # noqa: E402
 
 from copd_twin.model.config import load_scenario  # noqa: E402
 from copd_twin.model.loop import ClosedLoop  # noqa: E402
@@ -23,7 +24,7 @@ from copd_twin.viz.server import ViewerServer, free_port  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 SCREENSHOT = REPO / "docs" / "viewer.png"
-LOAD_TIMEOUT = 240.0       # s for the viewer to load and render
+LOAD_TIMEOUT = 240.0       # s (outer bound) for the viewer to load and render
 MIN_COLORS = 2000          # the loading page has < 1000 distinct colours, a rendered one > 5000
 
 
@@ -56,7 +57,7 @@ def test_web_viewer_renders_a_recording_of_the_twin(tmp_path):
         browser = Browser(1600, 1000)
         try:
             browser.navigate(server.web_url)
-            deadline = time.monotonic() + LOAD_TIMEOUT
+            deadline = time.monotonic() + scaled(LOAD_TIMEOUT)
             best, last = None, None
             while time.monotonic() < deadline:
                 time.sleep(10)

@@ -12,6 +12,7 @@ from copd_twin.viz import entities as ent  # noqa: E402
 from copd_twin.viz.server import free_port  # noqa: E402
 
 from test_viz import read_rrd  # noqa: E402
+from waiting import scaled  # noqa: E402
 
 REPO = Path(__file__).resolve().parent.parent
 DURATION = 12
@@ -26,7 +27,7 @@ def launched(tmp_path_factory, venv_python):
            "--record", str(d / "run.mcap"), "--rerun-save", str(d / "live.rrd"),
            "--rerun-port", str(grpc), "--rerun-web-port", str(web)]
     out = subprocess.run(cmd, env=_clean_ros_env(), cwd=str(REPO), capture_output=True,
-                         text=True, timeout=180, stdin=subprocess.DEVNULL)
+                         text=True, timeout=scaled(180), stdin=subprocess.DEVNULL)
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-3000:]
     return d, grpc, web, out.stdout
 
@@ -65,7 +66,7 @@ def test_mcap_replay_gives_the_same_series(launched, venv_python):
             "a = p.parse_args(sys.argv[1:]); sys.exit(a.func(a))")
     out = subprocess.run([venv_python, "-c", code, "view", str(d / "run.mcap"), "--save",
                           str(d / "replay.rrd")], cwd=str(REPO), capture_output=True,
-                         text=True, timeout=120)
+                         text=True, timeout=scaled(120))
     assert out.returncode == 0, out.stdout + out.stderr
     assert "replayed" in out.stdout
     live, _ = read_rrd(d / "live.rrd")

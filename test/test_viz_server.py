@@ -16,6 +16,7 @@ import pytest
 pytest.importorskip("rerun")
 
 from copd_twin.viz.server import ViewerServer, free_port  # noqa: E402
+from waiting import scaled
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -74,7 +75,7 @@ def test_viewer_server_listens_on_loopback_only():
         assert socks == {("127.0.0.1", grpc), ("127.0.0.1", web)}, socks
         assert server.web_url.startswith(f"http://127.0.0.1:{web}/?url=rerun%2Bhttp%3A%2F%2F"
                                          f"127.0.0.1%3A{grpc}%2Fproxy")
-        with urllib.request.urlopen(f"http://127.0.0.1:{web}/", timeout=10) as r:
+        with urllib.request.urlopen(f"http://127.0.0.1:{web}/", timeout=scaled(30)) as r:
             assert r.status == 200 and b"<html" in r.read(4096).lower()
         for addr in _other_addresses():
             for port in (grpc, web):
@@ -120,7 +121,7 @@ def test_view_command_serves_an_rrd_on_loopback_only(tmp_path, venv_python):
         assert socks == {("127.0.0.1", grpc), ("127.0.0.1", web)}, socks
     finally:
         proc.send_signal(signal.SIGINT)
-        assert proc.wait(timeout=20) == 0
+        assert proc.wait(timeout=scaled(60)) == 0
     assert not listening(proc.pid) if Path(f"/proc/{proc.pid}").exists() else True
 
 

@@ -28,7 +28,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from ..model.config import ConfigError, load_params
 from ..streams import ros
 from ..streams.alerts import ACTIVE, RAISED, load_config
-from ..streams.observer import Observer
+from ..streams.observer import PREDICTION, Observer
 from ..streams.spec import DEVICES
 from ..streams.topics import ALERTS_TOPIC, DIAGNOSTICS_TOPIC, observation_topic, \
     observed_signals
@@ -68,6 +68,7 @@ class ObserverNode(TwinNode):
         self._prev_snapshot = None
         qos_in = ros.QOS_MEASURED if qos == "reliable" else ros.QOS_MEASURED_BEST_EFFORT
 
+        self._predicting = False
         self.obs_pubs = {s: self.create_publisher(Observation, observation_topic(s),
                                                   ros.QOS_OBSERVATION)
                          for s in observed_signals()}
@@ -131,6 +132,9 @@ class ObserverNode(TwinNode):
     def _publish(self, obs: list, alerts: list) -> None:
         for o in obs:
             self.obs_pubs[o.signal].publish(ros.observation_msg(o))
+            if not self._predicting and o.status == PREDICTION:
+                self._predicting = True         # once: a supervisor or user sees it working
+                self.get_logger().info(f"first prediction ({o.signal} at {o.t:g} s)")
         for a in alerts:
             self.alert_pub.publish(ros.alert_msg(a))
             if a.state != ACTIVE:

@@ -43,6 +43,10 @@ class ProcessNode(BlockNode):
             return
         self.fio2.add(t, float(msg.fio2))
         self.counts["fio2_settings"] += 1
+        # the rule of the module docstring, told: windows before self.k are already advanced
+        window = self.window_ns * 1e-9
+        self.get_logger().info(f"drive/fio2 {msg.fio2:g} stamped {t:.3f} s, received before "
+                               f"window {self.k}: in force from {max(t, self.k * window):.3f} s")
 
     def before_advance(self, k: int) -> None:
         if self.fio2 is not None:
