@@ -85,8 +85,8 @@ def test_against_direct_least_squares_and_scipy():
     np.testing.assert_allclose(fit.sigma, np.sqrt(s2), rtol=1e-12)
 
 
-def test_against_statsmodels_if_available():
-    sm = pytest.importorskip("statsmodels.api")
+def test_against_statsmodels():
+    import statsmodels.api as sm          # locked in requirements.txt: an independent OLS
     rng = np.random.default_rng(3)
     M = design_matrix(full_factorial(3))
     y = M @ np.array([5.0, -1.0, 0.2, 0.0]) + rng.normal(scale=0.5, size=8)
