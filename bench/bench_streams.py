@@ -104,13 +104,13 @@ def measure(seconds: float, hz: float, ns: str, twin: bool = True, on_start=None
     from rosgraph_msgs.msg import Clock
     from copd_twin_msgs.msg import Observation, PulseOximetry
     from copd_twin.nodes.common import QOS_CLOCK, make_executor
-    from copd_twin.streams import ros
+    from copd_twin.nodes import stream_codec as codec
 
     rclpy.init(args=["bench", "--ros-args", "-r", f"/clock:=/{ns}/clock"])
     node = Node("bench", namespace=f"/{ns}")
     sim = [None]
     sent, lat, status = {}, [], []
-    node.create_subscription(Clock, "/clock", lambda m: sim.__setitem__(0, ros.from_time(m.clock)),
+    node.create_subscription(Clock, "/clock", lambda m: sim.__setitem__(0, codec.from_time(m.clock)),
                              QOS_CLOCK)
 
     def on_obs(m):
@@ -122,8 +122,8 @@ def measure(seconds: float, hz: float, ns: str, twin: bool = True, on_start=None
             lat.append(time.perf_counter() - t)
             status.append(int(m.status))
 
-    node.create_subscription(Observation, "observer/spo2", on_obs, ros.QOS_OBSERVATION)
-    pub = node.create_publisher(PulseOximetry, "measured/pulse_oximetry", ros.QOS_MEASURED)
+    node.create_subscription(Observation, "observer/spo2", on_obs, codec.QOS_OBSERVATION)
+    pub = node.create_publisher(PulseOximetry, "measured/pulse_oximetry", codec.QOS_MEASURED)
     ex = make_executor()
     ex.add_node(node)
     t0 = time.monotonic()
@@ -142,7 +142,7 @@ def measure(seconds: float, hz: float, ns: str, twin: bool = True, on_start=None
         while time.perf_counter() < next_t:       # sleeps in the executor: no polling
             ex.spin_once(timeout_sec=max(0.0, next_t - time.perf_counter()))
         msg = PulseOximetry(spo2=96.0 - (i % 5) * 0.1, pulse_rate=math.nan)
-        msg.header.stamp = ros.to_time(sim[0] if twin else time.monotonic() - wall0 + 1.0)
+        msg.header.stamp = codec.to_time(sim[0] if twin else time.monotonic() - wall0 + 1.0)
         key = (msg.header.stamp.sec, msg.header.stamp.nanosec)
         if key == last_key:       # the clock did not move: the observer would see a duplicate
             next_t += period

@@ -9,6 +9,7 @@ import argparse
 import json
 import sys
 
+from .commands import run_command
 from .model.config import ConfigError
 
 
@@ -135,25 +136,13 @@ def build_parser() -> argparse.ArgumentParser:
     # each registers its subcommand; the heavy modules load only when it runs
     from .fit.cli import add_fit_parser
     from .launch import add_launch_parser
-    from .streams.replay import add_replay_parser
+    from .nodes.replay_command import add_replay_parser
     from .studies.cli import add_study_parser
     from .viz.cli import add_view_parser
     for add in (add_study_parser, add_launch_parser, add_view_parser, add_replay_parser,
                 add_fit_parser):
         add(sub)
     return parser
-
-
-def run_command(args, prog: str = "copd-twin") -> int:
-    """Run a parsed subcommand: a bad input is one line on stderr and exit 2, never a traceback."""
-    try:
-        return args.func(args)
-    except (ConfigError, ValueError, OSError) as e:
-        print(f"{prog}: error: {e}", file=sys.stderr)
-        return 2
-    except KeyboardInterrupt:
-        print(f"{prog}: interrupted", file=sys.stderr)
-        return 130
 
 
 def main(argv=None) -> int:

@@ -11,6 +11,7 @@ import re
 import signal
 import subprocess
 import sys
+import tempfile
 
 import pytest
 
@@ -21,18 +22,36 @@ VENV_PYTHON = VENV / 'bin' / 'python'
 from waiting import finish, scaled, wait_for_line
 
 
-def _domain_id():
-    """This test process's own ROS domain. Linux leaves domains 0-101 free of the ephemeral
-    port range; 0-19 are kept for people. Under pytest-xdist the workers of one run take
-    consecutive domains (their DDS traffic must not cross: each starts its own twins)."""
-    worker = os.environ.get('PYTEST_XDIST_WORKER', '')
-    if not worker.startswith('gw'):
-        return 20 + os.getpid() % 80
-    run = int(os.environ.get('PYTEST_XDIST_TESTRUNUID', '0')[:8] or '0', 16)
-    return 20 + (run % 10) * 8 + int(worker[2:]) % 8
+# Linux leaves ROS domains 0-101 free of the ephemeral port range; 0-19 are kept for people.
+# A test run claims a block of 8 (one domain per pytest-xdist worker) with a lock file held for
+# the whole run, so that concurrent runs on one machine (two checkouts, CI beside a developer)
+# never hear each other's twins.
+DOMAIN_BLOCKS, BLOCK_SIZE = 10, 8
+_LOCKS = pathlib.Path(tempfile.gettempdir()) / 'copd_twin_test_domains'
+_held = []
 
 
-_DOMAIN_ID = _domain_id()
+def _claim_domain_block() -> int:
+    import fcntl
+    _LOCKS.mkdir(exist_ok=True)
+    for block in range(DOMAIN_BLOCKS):
+        f = open(_LOCKS / f'{block}.lock', 'w')
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            f.close()
+            continue
+        _held.append(f)                          # released when this process exits
+        return block
+    raise RuntimeError(f'all {DOMAIN_BLOCKS} ROS domain blocks of the tests are in use '
+                       f'(locks in {_LOCKS}): too many test runs at once')
+
+
+def _domain_id() -> int:
+    """This test process's own ROS domain: its run's block, its worker's place in it."""
+    block = int(os.environ['COPD_TWIN_TEST_DOMAIN_BLOCK'])
+    worker = os.environ.get('PYTEST_XDIST_WORKER', 'gw0')
+    return 20 + block * BLOCK_SIZE + int(worker[2:]) % BLOCK_SIZE
 
 
 def _clean_ros_env():
@@ -43,7 +62,7 @@ def _clean_ros_env():
         'HOME': os.environ.get('HOME', '/root'),
         'LANG': 'C.UTF-8',
         'PYTHONUNBUFFERED': '1',
-        'ROS_DOMAIN_ID': str(_DOMAIN_ID),
+        'ROS_DOMAIN_ID': str(_domain_id()),
         'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST',
         'COPD_TWIN_TIMEOUT_FACTOR': os.environ.get('COPD_TWIN_TIMEOUT_FACTOR', '1'),
     }
@@ -71,11 +90,15 @@ def run_python(venv_python, code, env, timeout=60.0):
 
 
 def pytest_report_header(config):
-    return [f'ros_env: ROS_DOMAIN_ID={_DOMAIN_ID} ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST',
+    return [f'ros_env: ROS_DOMAIN_ID={_domain_id()} ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST',
             f'venv python: {VENV_PYTHON} (tests run by {sys.executable})']
 
 
 def pytest_configure(config):
+    # the controller (or a run without xdist) claims the block; xdist workers, started after
+    # this, inherit it through the environment
+    if 'PYTEST_XDIST_WORKER' not in os.environ:
+        os.environ['COPD_TWIN_TEST_DOMAIN_BLOCK'] = str(_claim_domain_block())
     config.addinivalue_line('markers', 'slow: takes minutes (e.g. the headless-browser check '
                                        'of the web viewer); deselect with -m "not slow"')
 

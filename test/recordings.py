@@ -10,8 +10,8 @@ def read_partial(part_dir):
     from mcap.exceptions import McapError
     from mcap.records import Channel, Message, Schema
     from mcap.stream_reader import StreamReader
-    from copd_twin.nodes.recorder_node import make_typestore
-    store = make_typestore()
+    from copd_twin.streams.msgtypes import typestore
+    store = typestore()
     (path,) = Path(part_dir).glob('*.mcap')
     channels, schemas, windows, ended = {}, {}, defaultdict(dict), None
     with open(path, 'rb') as f:

@@ -14,7 +14,7 @@ LONG = DATA / "s00001-2896-10-10-00-31n.hea"      # 1,936 samples, SpO2 >= 91.9 
 def write_bag(path, readings, topic_prefix="", shift=0.0):
     """Write readings as copd_twin_msgs messages into a rosbag2 MCAP folder (rosbags)."""
     from rosbags.rosbag2 import StoragePlugin, Writer
-    from copd_twin.streams.sources import typestore
+    from copd_twin.streams.msgtypes import typestore
     from copd_twin.streams.spec import DEVICES
     store = typestore()
     T = store.types

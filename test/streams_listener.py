@@ -20,7 +20,7 @@ import rclpy
 import rclpy.executors
 from rclpy.node import Node
 
-from copd_twin.streams import ros
+from copd_twin.nodes import stream_codec as codec
 from copd_twin.streams.topics import observation_topic, observed_signals
 
 
@@ -40,13 +40,13 @@ def main():
 
     def on_obs(m):
         data["observations"].append({
-            "signal": m.signal, "status": int(m.status), "t": ros.from_time(m.header.stamp),
+            "signal": m.signal, "status": int(m.status), "t": codec.from_time(m.header.stamp),
             "measured": m.measured, "predicted": m.predicted, "residual": m.residual,
-            "t_pred": ros.from_time(m.prediction_stamp), "wall": time.time()})
+            "t_pred": codec.from_time(m.prediction_stamp), "wall": time.time()})
 
     def on_alert(m):
         data["alerts"].append({"name": m.name, "state": int(m.state), "value": m.value,
-                               "t": ros.from_time(m.header.stamp), "text": m.text})
+                               "t": codec.from_time(m.header.stamp), "text": m.text})
 
     def on_diag(m):
         for s in m.status:
@@ -63,9 +63,9 @@ def main():
     if "--record" in sys.argv:
         writer = record_measurements(node, sys.argv[sys.argv.index("--record") + 1])
     obs_subs = [node.create_subscription(Observation, observation_topic(s), on_obs,
-                                         ros.QOS_OBSERVATION) for s in observed_signals()]
-    node.create_subscription(Alert, "alerts", on_alert, ros.QOS_ALERTS)
-    node.create_subscription(DiagnosticArray, "diagnostics", on_diag, ros.QOS_DIAGNOSTICS)
+                                         codec.QOS_OBSERVATION) for s in observed_signals()]
+    node.create_subscription(Alert, "alerts", on_alert, codec.QOS_ALERTS)
+    node.create_subscription(DiagnosticArray, "diagnostics", on_diag, codec.QOS_DIAGNOSTICS)
     node.create_subscription(KeyValue, CONTROL_TOPIC, on_status, QOS_STATUS_READER)
     print("ready", flush=True)
     t0 = time.monotonic()
@@ -107,7 +107,7 @@ def drain(node, quiet=0.5):
 def record_measurements(node, path):
     """Raw subscriptions to every measurement topic, written as received (rosbags MCAP)."""
     from rosbags.rosbag2 import StoragePlugin, Writer
-    from copd_twin.streams.sources import typestore
+    from copd_twin.streams.msgtypes import typestore
     from copd_twin.streams.spec import DEVICES
     store = typestore()
     writer = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
@@ -118,8 +118,8 @@ def record_measurements(node, path):
         writer.write(conns[device], time.time_ns(), raw)
 
     for dev in DEVICES.values():
-        sub = node.create_subscription(ros.device_class(dev.name), dev.topic,
-                                       lambda raw, d=dev.name: write(d, raw), ros.QOS_MEASURED,
+        sub = node.create_subscription(codec.device_class(dev.name), dev.topic,
+                                       lambda raw, d=dev.name: write(d, raw), codec.QOS_MEASURED,
                                        raw=True)
         conns[dev.name] = writer.add_connection(sub.topic_name,
                                                 f"copd_twin_msgs/msg/{dev.message}",

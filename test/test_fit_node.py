@@ -23,7 +23,7 @@ PUBLISHER = textwrap.dedent("""
     from rclpy.node import Node
     from rclpy.duration import Duration
     from copd_twin.fit.data import read_vital_signs
-    from copd_twin.streams import ros
+    from copd_twin.nodes import stream_codec as codec
     sys.path.insert(0, "test")
     from streams_helpers import wait_for_subscribers
     from waiting import scaled
@@ -31,21 +31,21 @@ PUBLISHER = textwrap.dedent("""
     rclpy.init()
     node = Node("vitals", namespace="/" + ns)
     devs = ("pulse_oximetry", "capnography", "heart_rate", "pulmonary_artery_pressure")
-    pubs = {d: node.create_publisher(ros.device_class(d), "measured/" + d, ros.QOS_MEASURED)
+    pubs = {d: node.create_publisher(codec.device_class(d), "measured/" + d, codec.QOS_MEASURED)
             for d in devs}
     wait_for_subscribers(node, pubs.values())        # the fit node
     vs = read_vital_signs(path)
     s = vs.signals
     for i, t in enumerate(vs.t):
-        m = ros.device_class("pulse_oximetry")(spo2=s["spo2"][i], pulse_rate=math.nan)
-        m.header.stamp = ros.to_time(t); pubs["pulse_oximetry"].publish(m)
-        m = ros.device_class("capnography")(etco2=s["etco2"][i],
+        m = codec.device_class("pulse_oximetry")(spo2=s["spo2"][i], pulse_rate=math.nan)
+        m.header.stamp = codec.to_time(t); pubs["pulse_oximetry"].publish(m)
+        m = codec.device_class("capnography")(etco2=s["etco2"][i],
                                             respiratory_rate=s["respiratory_rate"][i])
-        m.header.stamp = ros.to_time(t); pubs["capnography"].publish(m)
-        m = ros.device_class("heart_rate")(heart_rate=s["heart_rate"][i])
-        m.header.stamp = ros.to_time(t); pubs["heart_rate"].publish(m)
-        m = ros.device_class("pulmonary_artery_pressure")(mean=s["p_pa"][i])
-        m.header.stamp = ros.to_time(t); pubs["pulmonary_artery_pressure"].publish(m)
+        m.header.stamp = codec.to_time(t); pubs["capnography"].publish(m)
+        m = codec.device_class("heart_rate")(heart_rate=s["heart_rate"][i])
+        m.header.stamp = codec.to_time(t); pubs["heart_rate"].publish(m)
+        m = codec.device_class("pulmonary_artery_pressure")(mean=s["p_pa"][i])
+        m.header.stamp = codec.to_time(t); pubs["pulmonary_artery_pressure"].publish(m)
         time.sleep(0.003)        # a device's pace (the reader keeps 200 per topic)
     for p in pubs.values():      # everything delivered before the device leaves
         assert p.wait_for_all_acked(Duration(seconds=scaled(30)))
@@ -140,7 +140,7 @@ SPIROMETER = textwrap.dedent("""
     from copd_twin.model.loop import simulate
     from copd_twin.model.params import Params
     from copd_twin.model.scenario import spirometry_test
-    from copd_twin.streams import ros
+    from copd_twin.nodes import stream_codec as codec
     sys.path.insert(0, "test")
     from streams_helpers import wait_for_subscribers
     from waiting import scaled
@@ -152,15 +152,15 @@ SPIROMETER = textwrap.dedent("""
     v = tr["process.V_A"][::10] - 1.8 + rng.normal(0, 0.02, t.size)
     rclpy.init()
     node = Node("spirometer", namespace="/" + ns)
-    pub = node.create_publisher(ros.device_class("spirometry"), "measured/spirometry",
-                                ros.QOS_MEASURED)
+    pub = node.create_publisher(codec.device_class("spirometry"), "measured/spirometry",
+                                codec.QOS_MEASURED)
     wait_for_subscribers(node, [pub])                        # the fit node
     nan = float("nan")
     for i in range(0, t.size, 10):                           # 0.1 s per message
-        m = ros.device_class("spirometry")(sample_period=0.01, fev1=nan, fvc=nan)
-        m.header.stamp = ros.to_time(float(t[i]))
-        m.flow = ros.as_array(q[i:i + 10])
-        m.volume = ros.as_array(v[i:i + 10])
+        m = codec.device_class("spirometry")(sample_period=0.01, fev1=nan, fvc=nan)
+        m.header.stamp = codec.to_time(float(t[i]))
+        m.flow = codec.as_array(q[i:i + 10])
+        m.volume = codec.as_array(v[i:i + 10])
         pub.publish(m)
         time.sleep(0.002)
     assert pub.wait_for_all_acked(Duration(seconds=scaled(30)))

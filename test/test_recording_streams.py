@@ -14,7 +14,7 @@ PUBLISHER = textwrap.dedent("""
     import rclpy
     from rclpy.duration import Duration
     from copd_twin_msgs.msg import PulseOximetry
-    from copd_twin.streams.ros import QOS_MEASURED
+    from copd_twin.nodes.stream_codec import QOS_MEASURED
     sys.path.insert(0, "test")
     from streams_helpers import follow_clock, wait_for_subscribers
     from waiting import scaled

@@ -414,7 +414,7 @@ RESTORE = textwrap.dedent('''
     assert all(np.array_equal(again.state_arrays[k], v) for k, v in state.items())
     assert again.block.params.lungs.E_T == 3.5, again.block.params.lungs.E_T
     print("ok")
-''').replace('checkpoint_runtime', '__import__("copd_twin.fit.retune").fit.retune.RUNTIME')
+''').replace('checkpoint_runtime', '__import__("copd_twin.model.retune").model.retune.RUNTIME')
 
 
 def test_checkpoint_restores_state_window_and_runtime_parameters(ros_env, venv_python,

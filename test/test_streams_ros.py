@@ -103,18 +103,18 @@ PUBLISHER = textwrap.dedent("""
     from rclpy.node import Node
     from rclpy.duration import Duration
     from copd_twin_msgs.msg import PulseOximetry, ArterialBloodGas, InspiredOxygen, Capnography
-    from copd_twin.streams import ros
+    from copd_twin.nodes import stream_codec as codec
     sys.path.insert(0, "test")
     from streams_helpers import wait_for_subscribers
     ns = sys.argv[1]
     rclpy.init()
     node = Node('device', namespace='/' + ns)
-    pubs = {c: node.create_publisher(c, 'measured/' + t, ros.QOS_MEASURED) for c, t in (
+    pubs = {c: node.create_publisher(c, 'measured/' + t, codec.QOS_MEASURED) for c, t in (
         (PulseOximetry, 'pulse_oximetry'), (ArterialBloodGas, 'blood_gas'),
         (InspiredOxygen, 'inspired_o2'), (Capnography, 'capnography'))}
     wait_for_subscribers(node, pubs.values())        # the observer
     def stamp(m, t):
-        m.header.stamp = ros.to_time(t)
+        m.header.stamp = codec.to_time(t)
         return m
     nan, inf = math.nan, math.inf
     for t, s, p in [(1, 97, 70), (2, 0.93, 72), (2, 96, 71), (1.5, 95, 70), (3, inf, -5),
@@ -182,16 +182,16 @@ GAS_PUBLISHER = textwrap.dedent("""
     from rclpy.node import Node
     from rclpy.duration import Duration
     from copd_twin_msgs.msg import ArterialBloodGas
-    from copd_twin.streams import ros
+    from copd_twin.nodes import stream_codec as codec
     sys.path.insert(0, "test")
     from streams_helpers import follow_clock
     ns = sys.argv[1]
     rclpy.init()
     node = Node('analyser', namespace='/' + ns)
-    pub = node.create_publisher(ArterialBloodGas, 'measured/blood_gas', ros.QOS_MEASURED)
+    pub = node.create_publisher(ArterialBloodGas, 'measured/blood_gas', codec.QOS_MEASURED)
     follow_clock(node, ns)(3.5)  # a sample taken at 5 s, sent a little early (within max_future)
     m = ArterialBloodGas(pao2=50.0, paco2=41.0, hco3=25.0, ph=7.4)
-    m.header.stamp = ros.to_time(5.0)
+    m.header.stamp = codec.to_time(5.0)
     pub.publish(m)
     pub.wait_for_all_acked(Duration(seconds=5))
 """)
@@ -213,7 +213,7 @@ def test_launch_drive_arterial_gases_feeds_the_sensor(procs, tmp_path):
     assert procs.wait(gas, 60) == 0, gas.output[-2000:]
     assert procs.wait(twin, 120) == 0, twin.output[-3000:]
     from rosbags.highlevel import AnyReader
-    from copd_twin.streams.sources import typestore
+    from copd_twin.streams.msgtypes import typestore
     import numpy as np
     store = typestore()
     sensed, hr = {}, {}
@@ -241,17 +241,17 @@ FIO2_DEVICE = textwrap.dedent("""
     from rclpy.node import Node
     from rclpy.duration import Duration
     from copd_twin_msgs.msg import InspiredOxygen
-    from copd_twin.streams import ros
+    from copd_twin.nodes import stream_codec as codec
     sys.path.insert(0, "test")
     from streams_helpers import follow_clock
     ns, t_set, fio2 = sys.argv[1], float(sys.argv[2]), float(sys.argv[3])
     rclpy.init()
     node = Node('blender', namespace='/' + ns)
-    pub = node.create_publisher(InspiredOxygen, 'measured/inspired_o2', ros.QOS_MEASURED)
+    pub = node.create_publisher(InspiredOxygen, 'measured/inspired_o2', codec.QOS_MEASURED)
     now = follow_clock(node, ns)(t_set)
     def send(value, t):
         m = InspiredOxygen(fio2=value)
-        m.header.stamp = ros.to_time(t)
+        m.header.stamp = codec.to_time(t)
         pub.publish(m)
     send(float('nan'), now)                 # rejected by the drive node, never used
     send(fio2, now)                         # the blender's setting, stamped with the sim time

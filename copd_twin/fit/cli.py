@@ -220,6 +220,6 @@ def add_fit_parser(subparsers) -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(prog="copd-twin")
     add_fit_parser(parser.add_subparsers(dest="command", required=True))
-    from ..cli import run_command
+    from ..commands import run_command
     return run_command(parser.parse_args(["fit", *(sys.argv[1:] if argv is None else argv)]),
                        "copd-twin fit")

@@ -35,7 +35,7 @@ import numpy as np
 from ..model.params import Params
 from ..model.scenario import Spirometry
 from .data import SpirometryData
-from .estimation import FitResult, Problem, fit, profile, summarize
+from .estimation import FitResult, Problem, fit, profile
 from .manoeuvre import Manoeuvre, ManoeuvreModel, reference_manoeuvre
 
 # name, unit, lower, upper, scale, prior sd (the prior mean is the base parameter value)

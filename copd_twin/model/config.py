@@ -9,6 +9,7 @@ raises :class:`ConfigError` with one line naming the file, the key and the allow
 from __future__ import annotations
 
 import math
+import os
 import sys
 from pathlib import Path
 
@@ -22,15 +23,27 @@ class ConfigError(ValueError):
     """A configuration that cannot be used; the message names file, key and allowed values."""
 
 
+def share_dirs(package: str) -> list:
+    """Where ``share/<package>`` may be installed, most specific first: beside the installed
+    ``copd_twin`` itself (``pip install --target T`` puts it in ``T/share``, a prefix install in
+    ``<prefix>/share``), the colcon/ament prefixes of ``AMENT_PREFIX_PATH``, ``sys.prefix``."""
+    site = Path(__file__).resolve().parents[2]           # the folder holding copd_twin/
+    prefixes = [site, site.parents[2]] if len(site.parents) > 2 else [site]
+    prefixes += [Path(p) for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
+    prefixes.append(Path(sys.prefix))
+    return [p / "share" / package for p in prefixes]
+
+
 def config_dir() -> Path:
-    """The ``config/`` folder: in the source tree, or installed under share/copd_twin."""
-    here = Path(__file__).resolve().parents[2] / "config"
-    if here.is_dir():
-        return here
-    installed = Path(sys.prefix) / "share" / "copd_twin" / "config"
-    if installed.is_dir():
-        return installed
-    raise ConfigError(f"no config folder found (looked in {here} and {installed})")
+    """The ``config/`` folder: in the source tree (a checkout, an editable install), else the
+    installed ``share/copd_twin/config`` (see :func:`share_dirs`)."""
+    candidates = [Path(__file__).resolve().parents[2] / "config"]
+    candidates += [d / "config" for d in share_dirs("copd_twin")]
+    for d in candidates:
+        if (d / "presets.yaml").is_file():
+            return d
+    raise ConfigError("no config folder found (looked in "
+                      + ", ".join(str(d) for d in candidates) + ")")
 
 
 def _read_yaml(path: Path) -> dict:

@@ -45,7 +45,7 @@ from diagnostic_msgs.msg import DiagnosticStatus
 from rcl_interfaces.msg import SetParametersResult
 from rosgraph_msgs.msg import Clock
 
-from ..fit.retune import RUNTIME, retune, validate
+from ..model.retune import RUNTIME, retune, validate
 from ..model.config import ConfigError
 
 from diagnostic_msgs.msg import KeyValue

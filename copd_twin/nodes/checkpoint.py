@@ -15,7 +15,7 @@ Format (``numpy.savez``, no pickles)::
     s.<name>      the block's state arrays (``block.initial_state()`` keys)
     y.<field>     the last output message's fields (window k - 1, or the process's k)
     m             the last monitor window (absent if the block has no monitors)
-    p.<group.name> the block's runtime-tunable parameters (RUNTIME of copd_twin.fit.retune)
+    p.<group.name> the block's runtime-tunable parameters (RUNTIME of copd_twin.model.retune)
                   as they are now: a restart keeps what the fit node changed at runtime
 
 A restarted node loads it, continues with window k and re-publishes the last output (readers

@@ -64,6 +64,7 @@ from rclpy.signals import SignalHandlerOptions
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
+from ..streams.msgtypes import MSG_PACKAGE
 from ..model.signals import LOOP, MONITOR_TOPIC
 
 STATUS_TOPIC = "twin_status"       # participants -> coordinator
@@ -72,7 +73,6 @@ DIAGNOSTICS_TOPIC = "diagnostics"
 CLOCK_TOPIC = "/clock"             # absolute, as rclpy's TimeSource; remap it per twin
 COORDINATOR = "clock"              # node name of the coordinator
 BLOCK_NAMES = ("sensor", "controller", "actuator", "process")
-MSG_PACKAGE = "copd_twin_msgs"
 
 QOS_LOOP = QoSProfile(history=HistoryPolicy.KEEP_ALL, reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.VOLATILE)
@@ -101,10 +101,6 @@ def message_class(name: str):
     """The copd_twin_msgs message class called ``name`` (e.g. 'BloodGases')."""
     import importlib
     return getattr(importlib.import_module(f"{MSG_PACKAGE}.msg"), name)
-
-
-def ros_type_name(name: str) -> str:
-    return f"{MSG_PACKAGE}/msg/{name}"
 
 
 def monitor_topic(block: str) -> str:

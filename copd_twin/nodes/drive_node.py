@@ -24,7 +24,7 @@ import numpy as np
 from copd_twin_msgs.msg import ArterialBloodGas, BloodGases, InspiredOxygen
 
 from ..model.config import ConfigError
-from ..streams import ros
+from . import stream_codec as codec
 from ..streams.alerts import load_config
 from ..streams.drive import GAS_FIELDS, GasOverride
 from ..streams.readings import check_reading
@@ -44,7 +44,7 @@ class DriveNode(TwinNode):
                              "measurement subscriptions: reliable | best_effort")
         if qos not in ("reliable", "best_effort"):
             raise ConfigError(f"parameter qos: reliable or best_effort, got {qos!r}")
-        qos_in = ros.QOS_MEASURED if qos == "reliable" else ros.QOS_MEASURED_BEST_EFFORT
+        qos_in = codec.QOS_MEASURED if qos == "reliable" else codec.QOS_MEASURED_BEST_EFFORT
         cfg = load_config(path or None)
         drive = cfg["drive"]
         self.validator = Validator(with_overrides(cfg["zero_means_missing"]))
@@ -55,7 +55,7 @@ class DriveNode(TwinNode):
         self.replaced = 0
         if self.fio2_mode == "measured":
             self.fio2_pub = self.create_publisher(InspiredOxygen, DRIVE_FIO2_TOPIC,
-                                                  ros.QOS_SETTING)
+                                                  codec.QOS_SETTING)
             self.create_subscription(InspiredOxygen, DEVICES["inspired_o2"].topic,
                                      self.on_fio2, qos_in)
         if self.gas_mode == "measured":
@@ -73,7 +73,7 @@ class DriveNode(TwinNode):
 
     @guarded
     def on_fio2(self, msg: InspiredOxygen) -> None:
-        r = check_reading(self.validator, ros.msg_to_reading("inspired_o2", msg), self.now())
+        r = check_reading(self.validator, codec.msg_to_reading("inspired_o2", msg), self.now())
         v = r.values.get("fio2", math.nan)
         if math.isfinite(v):
             out = InspiredOxygen(header=msg.header, fio2=v)
@@ -81,14 +81,14 @@ class DriveNode(TwinNode):
 
     @guarded
     def on_blood_gas(self, msg: ArterialBloodGas) -> None:
-        r = check_reading(self.validator, ros.msg_to_reading("blood_gas", msg), self.now())
+        r = check_reading(self.validator, codec.msg_to_reading("blood_gas", msg), self.now())
         self.override.add(r.t, r.values)
 
     @guarded
     def on_gases(self, msg: BloodGases) -> None:
         w = msg.window
         gases = {f: np.frombuffer(getattr(msg, f), dtype=np.float64) for f in GAS_FIELDS}
-        out, n = self.override.apply(ros.from_time(w.stamp), w.sample_period, gases)
+        out, n = self.override.apply(codec.from_time(w.stamp), w.sample_period, gases)
         if n:
             for f in GAS_FIELDS:
                 setattr(msg, f, to_array(out[f]))

@@ -17,7 +17,7 @@ then
   process, controller, actuator; circulation.* to process; heart_rate.* and chemoreflex.* to
   controller. The result per node (``ok`` or the node's reason) is logged and published. Block
   nodes must declare these parameters writable and apply them between windows: see
-  :mod:`copd_twin.fit.retune` for exactly what they need.
+  :mod:`copd_twin.model.retune` for exactly what they need.
 
 With ``spirometry`` (default true) it also reads ``measured/spirometry``: every forced manoeuvre
 found in the flow / volume stream (:mod:`copd_twin.fit.streamed`: quiet breathing is ignored; a
@@ -55,7 +55,7 @@ from ..fit.resting import NAMES as RESTING_NAMES
 from ..fit.spirometry import fit_spirometry
 from ..fit.streamed import ManoeuvreAssembler
 from ..model.config import ConfigError, load_params
-from ..streams import ros
+from . import stream_codec as codec
 from ..streams.spec import DEVICES, SIGNALS
 from .common import BLOCK_NAMES, block_classes, run_node
 from .parameters import declare, declare_double, declare_string, param_groups
@@ -130,12 +130,12 @@ class FitNode(Node):
         self.manoeuvres = ManoeuvreAssembler()
         self.cuts = []                   # manoeuvres waiting for the worker
         self.t_flow_wall = None          # wall time of the last spirometry samples
-        profile = ros.QOS_MEASURED if qos == "reliable" else ros.QOS_MEASURED_BEST_EFFORT
+        profile = codec.QOS_MEASURED if qos == "reliable" else codec.QOS_MEASURED_BEST_EFFORT
         for dev in DEVICES_USED:
-            self.create_subscription(ros.device_class(dev), DEVICES[dev].topic,
+            self.create_subscription(codec.device_class(dev), DEVICES[dev].topic,
                                      lambda msg, dev=dev: self.on_measurement(dev, msg), profile)
         if self.spirometry:
-            self.create_subscription(ros.device_class("spirometry"),
+            self.create_subscription(codec.device_class("spirometry"),
                                      DEVICES["spirometry"].topic, self.on_spirometry, profile)
         self.pub = self.create_publisher(DiagnosticArray, ESTIMATES_TOPIC, 10)
         self.param_clients = {}
@@ -156,7 +156,7 @@ class FitNode(Node):
     # --- measurements ---------------------------------------------------------------------
     def on_measurement(self, device: str, msg) -> None:
         try:
-            reading = ros.msg_to_reading(device, msg)
+            reading = codec.msg_to_reading(device, msg)
         except Exception as e:  # noqa: BLE001 - a bad message never stops the node
             self.get_logger().warning(f"unreadable {device} message: {e}")
             return
@@ -170,7 +170,7 @@ class FitNode(Node):
     def on_spirometry(self, msg) -> None:
         """Waveform samples into the manoeuvre assembler; a complete manoeuvre is queued."""
         try:
-            r = ros.msg_to_reading("spirometry", msg)
+            r = codec.msg_to_reading("spirometry", msg)
         except Exception as e:  # noqa: BLE001 - a bad message never stops the node
             self.get_logger().warning(f"unreadable spirometry message: {e}")
             return
@@ -289,7 +289,7 @@ class FitNode(Node):
 
     def publish(self, update) -> None:
         msg = DiagnosticArray()
-        msg.header.stamp = ros.to_time(update.t)
+        msg.header.stamp = codec.to_time(update.t)
         msg.header.frame_id = "fit"
         for s in update.status_dicts():
             msg.status.append(DiagnosticStatus(

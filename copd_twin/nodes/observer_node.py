@@ -26,7 +26,7 @@ from copd_twin_msgs.msg import Alert, BloodGases, Observation, SignalWindow
 from diagnostic_msgs.msg import DiagnosticArray
 
 from ..model.config import ConfigError, load_params
-from ..streams import ros
+from . import stream_codec as codec
 from ..streams.alerts import ACTIVE, RAISED, load_config
 from ..streams.observer import PREDICTION, Observer
 from ..streams.spec import DEVICES
@@ -66,23 +66,23 @@ class ObserverNode(TwinNode):
             spirometry = simulated_spirometry(params)
         self.observer = Observer(self.config, params.blood, spirometry)
         self._prev_snapshot = None
-        qos_in = ros.QOS_MEASURED if qos == "reliable" else ros.QOS_MEASURED_BEST_EFFORT
+        qos_in = codec.QOS_MEASURED if qos == "reliable" else codec.QOS_MEASURED_BEST_EFFORT
 
         self._predicting = False
         self.obs_pubs = {s: self.create_publisher(Observation, observation_topic(s),
-                                                  ros.QOS_OBSERVATION)
+                                                  codec.QOS_OBSERVATION)
                          for s in observed_signals()}
-        self.alert_pub = self.create_publisher(Alert, ALERTS_TOPIC, ros.QOS_ALERTS)
+        self.alert_pub = self.create_publisher(Alert, ALERTS_TOPIC, codec.QOS_ALERTS)
         self.streams_diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC,
-                                                      ros.QOS_DIAGNOSTICS)
+                                                      codec.QOS_DIAGNOSTICS)
         for device in DEVICES:
-            self.create_subscription(ros.device_class(device), DEVICES[device].topic,
+            self.create_subscription(codec.device_class(device), DEVICES[device].topic,
                                      lambda msg, d=device: self.on_measurement(d, msg), qos_in)
         for block in MONITORED_BLOCKS:
             self.create_subscription(SignalWindow, f"{block}/monitor", self.on_monitor,
-                                     ros.QOS_MONITOR)
+                                     codec.QOS_MONITOR)
         self.create_subscription(BloodGases, "blood_gases", self.on_blood_gases,
-                                 ros.QOS_MONITOR)
+                                 codec.QOS_MONITOR)
         period = float(self.config["observer"].get("diagnostics_period", 1.0))
         self.wall_timer(period, self.publish_stream_diagnostics)
         self.wall_timer(tick, self.on_tick)
@@ -101,19 +101,19 @@ class ObserverNode(TwinNode):
     # --- callbacks (guarded: an exception is counted on diagnostics, the node runs on) --------
     @guarded
     def on_measurement(self, device: str, msg) -> None:
-        self._publish(*self.observer.on_reading(ros.msg_to_reading(device, msg), self.now()))
+        self._publish(*self.observer.on_reading(codec.msg_to_reading(device, msg), self.now()))
 
     @guarded
     def on_monitor(self, msg: SignalWindow) -> None:
         w = msg.window
-        self._publish(*self.observer.on_window(msg.block, ros.from_time(w.stamp),
+        self._publish(*self.observer.on_window(msg.block, codec.from_time(w.stamp),
                                                w.sample_period, list(msg.names),
                                                _array(msg.data)))
 
     @guarded
     def on_blood_gases(self, msg: BloodGases) -> None:
         w = msg.window
-        self._publish(*self.observer.on_window("blood_gases", ros.from_time(w.stamp),
+        self._publish(*self.observer.on_window("blood_gases", codec.from_time(w.stamp),
                                                w.sample_period, ["hco3_sa"],
                                                _array(msg.hco3_sa)[None, :]))
 
@@ -131,12 +131,12 @@ class ObserverNode(TwinNode):
 
     def _publish(self, obs: list, alerts: list) -> None:
         for o in obs:
-            self.obs_pubs[o.signal].publish(ros.observation_msg(o))
+            self.obs_pubs[o.signal].publish(codec.observation_msg(o))
             if not self._predicting and o.status == PREDICTION:
                 self._predicting = True         # once: a supervisor or user sees it working
                 self.get_logger().info(f"first prediction ({o.signal} at {o.t:g} s)")
         for a in alerts:
-            self.alert_pub.publish(ros.alert_msg(a))
+            self.alert_pub.publish(codec.alert_msg(a))
             if a.state != ACTIVE:
                 self.get_logger().info(f"alert {a.name} "
                                        f"{'raised' if a.state == RAISED else 'cleared'}: {a.text}")
@@ -166,7 +166,7 @@ class ObserverNode(TwinNode):
                                        self._prev_snapshot)
         self._prev_snapshot = self.observer.counts.snapshot()
         if statuses:
-            self.streams_diag_pub.publish(ros.diagnostic_array(statuses, self.now() or 0.0))
+            self.streams_diag_pub.publish(codec.diagnostic_array(statuses, self.now() or 0.0))
 
 
 def _array(data) -> np.ndarray:

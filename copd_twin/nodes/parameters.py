@@ -7,7 +7,7 @@ Every block node declares
   ``preset`` (such a file can name its own base preset);
 - ``scenario_file`` (string): a scenario name of config/scenarios/ or a YAML path;
 - ``<group>.<field>`` for every field of the parameter groups the block reads, as a double (or
-  double array for tables), read-only except the RUNTIME ones of copd_twin.fit.retune, declared with the value of the chosen preset as default
+  double array for tables), read-only except the RUNTIME ones of copd_twin.model.retune, declared with the value of the chosen preset as default
   so that ``ros2 param get`` shows what the node runs with.
 
 The node builds its ``Params`` from ``params_file`` or ``preset``, then applies every
@@ -34,7 +34,7 @@ from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValu
 from rclpy.parameter import Parameter
 
 from ..model.config import ConfigError, apply_overrides, load_params, load_scenario
-from ..fit.retune import RUNTIME
+from ..model.retune import RUNTIME
 from ..model.params import BOUNDS, GROUPS
 
 

@@ -14,7 +14,7 @@ from copd_twin_msgs.msg import InspiredOxygen
 from rcl_interfaces.msg import ParameterType
 
 from ..model.process import Process
-from ..streams import ros
+from . import stream_codec as codec
 from ..streams.drive import MeasuredFiO2
 from ..streams.topics import DRIVE_FIO2_TOPIC
 from .block_node import BlockNode
@@ -30,13 +30,13 @@ class ProcessNode(BlockNode):
                    "instead of the scenario", ParameterType.PARAMETER_BOOL):
             self.fio2 = MeasuredFiO2()
             self.create_subscription(InspiredOxygen, DRIVE_FIO2_TOPIC, self.on_fio2,
-                                     ros.QOS_SETTING)
+                                     codec.QOS_SETTING)
             self.get_logger().info(f"inspired O2 driven by "
                                    f"'{self.resolve_topic_name(DRIVE_FIO2_TOPIC)}'")
 
     @guarded
     def on_fio2(self, msg: InspiredOxygen) -> None:
-        t = ros.from_time(msg.header.stamp)
+        t = codec.from_time(msg.header.stamp)
         if not (math.isfinite(msg.fio2) and 0.0 < msg.fio2 <= 1.0 and t >= 0.0):
             self.report("rejected_fio2", f"drive/fio2 {msg.fio2!r} at {t:g} s: not a "
                                          f"fraction in (0, 1] at a sim time >= 0")

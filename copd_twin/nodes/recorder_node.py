@@ -26,48 +26,23 @@ so far (at most ``flush_period`` = 1 s of wall time is lost, plus the MCAP summa
 from __future__ import annotations
 
 import functools
-import os
 import shutil
-import sys
 from pathlib import Path
 
 from diagnostic_msgs.msg import DiagnosticArray, KeyValue
 from rosgraph_msgs.msg import Clock
 
 from ..model.config import ConfigError
-from ..streams.ros import QOS_ALERTS, QOS_MEASURED
+from .stream_codec import QOS_ALERTS, QOS_MEASURED
 from ..streams.topics import ALERTS_TOPIC, stream_topics
-from .common import (CLOCK_TOPIC, CONTROL_TOPIC, DIAGNOSTICS_TOPIC, MSG_PACKAGE, QOS_CLOCK_ALL,
+from .common import (CLOCK_TOPIC, CONTROL_TOPIC, DIAGNOSTICS_TOPIC, QOS_CLOCK_ALL,
                      QOS_DIAGNOSTICS, QOS_LOOP, QOS_STATUS_READER, STATUS_TOPIC, TwinNode,
-                     cdr_clock_ns, cdr_window_index, guarded, message_class, ros_type_name,
+                     cdr_clock_ns, cdr_window_index, guarded, message_class,
                      run_node, window_topics)
+from ..streams.msgtypes import ros_type_name, typestore
 from .parameters import declare_double, declare_string
 
 DRAIN_TIMEOUT = 5.0       # s (wall) after 'done' to wait for the last windows in flight
-
-
-def msg_dir() -> Path:
-    """The .msg files of copd_twin_msgs: installed (share/) or in the source tree (msg/)."""
-    prefixes = [p for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
-    for prefix in prefixes + [sys.prefix]:
-        d = Path(prefix) / "share" / MSG_PACKAGE / "msg"
-        if d.is_dir():
-            return d
-    d = Path(__file__).resolve().parents[2] / "msg"
-    if d.is_dir():
-        return d
-    raise ConfigError(f"no .msg files of {MSG_PACKAGE} found")
-
-
-def make_typestore():
-    """rosbags typestore of ROS 2 Jazzy plus the copd_twin_msgs types."""
-    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
-    store = get_typestore(Stores.ROS2_JAZZY)
-    types = {}
-    for f in sorted(msg_dir().glob("*.msg")):
-        types.update(get_types_from_msg(f.read_text(), ros_type_name(f.stem)))
-    store.register(types)
-    return store
 
 
 class McapBag:
@@ -81,7 +56,7 @@ class McapBag:
             if p.exists():
                 raise ConfigError(f"{p} exists already, not overwriting")
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self.typestore = make_typestore()
+        self.typestore = typestore()
         self.writer = Writer(self.part, version=9, storage_plugin=StoragePlugin.MCAP)
         self.writer.open()
         self.closed = False

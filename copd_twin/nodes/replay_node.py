@@ -1,6 +1,6 @@
 """The ROS side of ``copd-twin replay``: publishes a validated recording on the twin's clock.
 
-See :mod:`copd_twin.streams.replay` for the command and its options; this module holds the
+See :mod:`copd_twin.nodes.replay_command` for the command and its options; this module holds the
 node (publishers per device, a /clock follower, diagnostics with the file's counts) and the
 pacing loop. ``python -m copd_twin.nodes.replay_node FILE [options]`` is the same command.
 """
@@ -19,7 +19,7 @@ from rosgraph_msgs.msg import Clock
 
 from diagnostic_msgs.msg import DiagnosticArray
 
-from ..streams import ros
+from . import stream_codec as codec
 from ..streams.topics import DIAGNOSTICS_TOPIC
 from ..streams.validate import diagnostic_statuses
 from .common import QOS_CLOCK, make_executor
@@ -37,14 +37,14 @@ class ReplayNode(Node):
         self.sim_now = None                   # latest /clock [s]
         self.clock_seen_wall = None
         devices = sorted({r.device for r in rec.readings})
-        self.pubs = {d: self.create_publisher(ros.device_class(d), f"measured/{d}",
-                                              ros.QOS_MEASURED) for d in devices}
+        self.pubs = {d: self.create_publisher(codec.device_class(d), f"measured/{d}",
+                                              codec.QOS_MEASURED) for d in devices}
         self.diag_pub = self.create_publisher(DiagnosticArray, DIAGNOSTICS_TOPIC,
-                                              ros.QOS_DIAGNOSTICS)
+                                              codec.QOS_DIAGNOSTICS)
         self.create_subscription(Clock, "/clock", self.on_clock, QOS_CLOCK)
 
     def on_clock(self, msg: Clock) -> None:
-        t = ros.from_time(msg.clock)
+        t = codec.from_time(msg.clock)
         if self.sim_now is None or t > self.sim_now:
             self.clock_seen_wall = time.monotonic()
         self.sim_now = t if self.sim_now is None else max(self.sim_now, t)
@@ -53,7 +53,7 @@ class ReplayNode(Node):
         statuses = diagnostic_statuses(self.rec.counts, f"replay/{self.rec.source}",
                                        self.rec.path)
         if statuses:
-            self.diag_pub.publish(ros.diagnostic_array(statuses, stamp))
+            self.diag_pub.publish(codec.diagnostic_array(statuses, stamp))
 
     def matched(self, reader: str = "") -> bool:
         """Every discovered reader of every topic is matched, and a node called ``reader``
@@ -133,7 +133,7 @@ def _pace(node: ReplayNode, ex, args, stop) -> int:
             ex.spin_once(timeout_sec=wait)
         if stop:
             return 128 + stop[0]
-        node.pubs[r.device].publish(ros.reading_to_msg(r, t_due))
+        node.pubs[r.device].publish(codec.reading_to_msg(r, t_due))
         if time.monotonic() - last_diag > DIAGNOSTICS_EVERY:
             node.publish_diagnostics(now())
             last_diag = time.monotonic()
@@ -149,7 +149,7 @@ def main(argv=None) -> int:
     """``python -m copd_twin.nodes.replay_node FILE [options]``: the replay command."""
     import argparse
     from ..model.config import ConfigError
-    from ..streams.replay import add_replay_parser
+    from .replay_command import add_replay_parser
     parser = argparse.ArgumentParser(prog="copd-twin")
     add_replay_parser(parser.add_subparsers(dest="command", required=True))
     args = parser.parse_args(["replay", *(sys.argv[1:] if argv is None else argv)])

@@ -127,7 +127,7 @@ class VizNode(TwinNode):
     def _extra_subscriptions(self) -> None:
         """Measurement streams, the observer's observations and alerts (copd_twin.streams)."""
         try:
-            from ..streams.ros import QOS_ALERTS
+            from .stream_codec import QOS_ALERTS
             from ..streams.spec import DEVICES
             from ..streams.topics import ALERTS_TOPIC, observation_topic, observed_signals
         except ImportError:

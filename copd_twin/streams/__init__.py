@@ -10,8 +10,9 @@ ROS-free modules (unit-testable without DDS):
 - :mod:`.alerts`    clinical thresholds and stale / missing stream alerts (config/streams.yaml)
 - :mod:`.observer`  validation + prediction + residuals + alerts for one patient
 - :mod:`.drive`     measured inputs that replace simulated ones (FiO2, arterial gases)
-- :mod:`.replay`    the ``copd-twin replay`` command (its ROS part is imported lazily)
+- :mod:`.msgtypes`  the type store of the recordings (rosbags, from the .msg text)
 
-The ROS side (:mod:`.ros`, and the nodes ``observer_node``, ``replay_node``, ``drive_node`` in
-:mod:`copd_twin.nodes`) only converts messages to and from these modules' plain values.
+The ROS side lives in :mod:`copd_twin.nodes`: ``stream_codec`` (messages to and from these
+modules' plain values), the nodes ``observer_node``, ``replay_node``, ``drive_node`` and the
+``copd-twin replay`` command (``replay_command``).
 """

@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from ..model.config import ConfigError, _read_yaml
+from .msgtypes import typestore
 from .readings import Reading, check_reading, readings_from_columns
 from .spec import DERIVED, DEVICES, SIGNALS, signal_for_name, unit_factor, with_overrides
 from .validate import Counts, Validator
@@ -377,25 +378,6 @@ def _safe_text(path: Path) -> str:
 
 
 # --- rosbag2 / MCAP -----------------------------------------------------------------------------
-
-def typestore():
-    """rosbags typestore of ROS 2 Jazzy plus copd_twin_msgs (from the repository's msg/)."""
-    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
-    store = get_typestore(Stores.ROS2_JAZZY)
-    types = {}
-    for f in sorted(msg_dir().glob("*.msg")):
-        types.update(get_types_from_msg(f.read_text(), f"copd_twin_msgs/msg/{f.stem}"))
-    store.register(types)
-    return store
-
-
-def msg_dir() -> Path:
-    here = Path(__file__).resolve().parents[2] / "msg"
-    if here.is_dir():
-        return here
-    import sys
-    return Path(sys.prefix) / "share" / "copd_twin_msgs" / "msg"
-
 
 _TYPE_DEVICE = {f"copd_twin_msgs/msg/{d.message}": d.name for d in DEVICES.values()}
 

@@ -183,5 +183,5 @@ def main(argv=None) -> int:
         argv = ["study", *argv]
     parser = argparse.ArgumentParser(prog="python -m copd_twin.studies")
     add_study_parser(parser.add_subparsers(dest="command", required=True))
-    from ..cli import run_command
+    from ..commands import run_command
     return run_command(parser.parse_args(argv), "copd-twin study")

@@ -43,10 +43,11 @@ def save_trace(trace, path: str, **logger_options) -> None:
 
 def _typestore():
     """Jazzy types plus copd_twin_msgs (from the .msg files), or None to use the bag's."""
+    from ..model.config import ConfigError
+    from ..streams.msgtypes import typestore
     try:
-        from ..nodes.recorder_node import make_typestore
-        return make_typestore()
-    except Exception:  # noqa: BLE001 - no ROS / no .msg files: the bag carries definitions
+        return typestore()
+    except ConfigError:        # no .msg files installed: the bag carries its definitions
         return None
 
 

@@ -1,6 +1,6 @@
-"""Conversions between the streams' plain values and ROS messages (imports rclpy types).
-
-Only the nodes import this module; everything else in :mod:`copd_twin.streams` is ROS-free.
+"""The codec of the measurement streams: their plain values (:mod:`copd_twin.streams`) to and
+from ROS messages, and the QoS of their topics. The ROS side of the streams lives here, in
+nodes/, so that :mod:`copd_twin.streams` stays ROS-free.
 """
 
 from __future__ import annotations
@@ -13,9 +13,9 @@ from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-from .readings import Reading
-from .sources import reading_from_message
-from .spec import DEVICES
+from ..streams.readings import Reading
+from ..streams.sources import reading_from_message
+from ..streams.spec import DEVICES
 
 # Measurements: reliable by default (every valid sample is delivered); a device publishing with
 # the sensor-data profile (best effort) needs the observer's qos parameter set to best_effort.

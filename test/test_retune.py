@@ -1,10 +1,10 @@
-"""Runtime parameter changes of a running block (copd_twin.fit.retune), as the block nodes
+"""Runtime parameter changes of a running block (copd_twin.model.retune), as the block nodes
 should apply the fit node's updates: between windows, state carried, P_A continuous."""
 
 import numpy as np
 import pytest
 
-from copd_twin.fit.retune import RUNTIME, retune, validate
+from copd_twin.model.retune import RUNTIME, retune, validate
 from copd_twin.model.config import ConfigError
 from copd_twin.model.loop import ClosedLoop
 from copd_twin.model.params import Params

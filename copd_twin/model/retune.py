@@ -18,8 +18,8 @@ an artificial inflow transient; everything else simply takes effect from the nex
 
 from __future__ import annotations
 
-from ..model.config import apply_overrides
-from ..model.params import Params
+from .config import apply_overrides
+from .params import Params
 
 # parameters the fits estimate and a running twin may take at runtime
 RUNTIME = ("lungs.alpha", "lungs.E_T", "lungs.V_0", "circulation.R_pa", "heart_rate.H_c",

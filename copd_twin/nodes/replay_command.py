@@ -1,6 +1,8 @@
 """``copd-twin replay FILE``: a recording as live measurement streams, on the twin's clock.
 
-The file (CSV with ``--map``, WFDB, rosbag2 MCAP/SQLite3) is read and validated first
+The command (parser, checks, summary) lives here, beside the node that runs it
+(:mod:`copd_twin.nodes.replay_node`, imported only when it runs, so ``copd-twin --help`` loads
+no ROS). The file (CSV with ``--map``, WFDB, rosbag2 MCAP/SQLite3) is read and validated first
 (:func:`copd_twin.streams.sources.load_recording`); only accepted values are published, on
 ``<NS>/measured/<device>``, and what was rejected is counted on ``<NS>/diagnostics`` (and
 printed). Reading i, at ``t_i`` seconds from the file's start, is published when the clock
@@ -78,7 +80,7 @@ def summary(rec) -> dict:
 
 
 def cmd_replay(args) -> int:
-    from .sources import load_recording
+    from ..streams.sources import load_recording
     check_args(args)
     rec = load_recording(args.file, args.map)
     if args.duration is not None:
@@ -91,7 +93,7 @@ def cmd_replay(args) -> int:
             print_summary(info, sys.stdout)
         return 0
     print_summary(info, sys.stderr)
-    from ..nodes.replay_node import run_replay
+    from .replay_node import run_replay
     return run_replay(rec, args)
 
 
