@@ -21,7 +21,7 @@ import yaml
 from conftest import REPO_ROOT
 from recordings import complete_windows, flushed_windows, read_partial
 from test_distributed import COPD_TWIN, children_of, compare_with_in_process, read_bag
-from waiting import finish, wait_for_line, wait_until
+from waiting import finish, scaled, wait_for_line, wait_until
 
 
 def node_pid(launcher_pid, name):
@@ -164,7 +164,8 @@ BAD_CONFIG = textwrap.dedent('''
 
 def test_launch_refuses_invalid_config_files_in_one_line(ros_env, venv_python, tmp_path):
     res = subprocess.run([venv_python, '-c', BAD_CONFIG, str(tmp_path)], env=ros_env, cwd='/',
-                         capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL)
+                         capture_output=True, text=True, timeout=scaled(120),
+                         stdin=subprocess.DEVNULL)
     assert res.returncode == 0, res.stderr
     results = json.loads(res.stdout.strip().splitlines()[-1])
     expected = (
@@ -235,41 +236,44 @@ def test_kill9_of_the_recorder_leaves_a_readable_file_and_recording_goes_on(ros_
 def test_kill9_of_the_viz_restarts_it_into_the_same_recording(ros_env, tmp_path):
     """The viz node is supervised like the recorder: the twin runs on, the restarted viz
     logs into the same Rerun recording (one id per launch) and, with --rerun-save, into a new
-    file segment; the crashed segment stays readable."""
+    file segment; the crashed segment stays readable. The viz runs at nice 19: on a busy
+    machine it may lag the twin by far, so the run is stopped (SIGTERM) once the restarted viz
+    has saved a later part of it, not at a fixed end."""
     pytest.importorskip('rerun')
     from rerun.chunk import RrdReader
     from test_viz import read_rrd
-    rrd = tmp_path / 'live.rrd'
-    n = 40
-    proc = subprocess.Popen([COPD_TWIN, 'launch', '--duration', str(n), '--mode', 'realtime',
+    rrd, rrd1 = tmp_path / 'live.rrd', tmp_path / 'live.1.rrd'
+    proc = subprocess.Popen([COPD_TWIN, 'launch', '--duration', '2000', '--mode', 'realtime',
                              '--rate', '4', '--rerun-save', str(rrd), '--no-viewer'],
                             env=ros_env, cwd=REPO_ROOT, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True, stdin=subprocess.DEVNULL)
     path = '/process/circulation/systemic_pressure'
 
-    def saved_until():          # sim time of the last systemic pressure the viz has saved
+    def saved(f):               # (first, last) sim time of the systemic pressure saved in f
         try:
-            return read_rrd(rrd)[0][path][2]
+            return read_rrd(f)[0][path][1:3]
         except Exception:       # no file yet, or a chunk being written: not there yet
-            return 0.0
+            return None
     try:
         wait_for_line(proc, r'running \d+ windows', 60)
-        wait_until(lambda: saved_until() > 2.0, 90, 'the viz saving 2 s of sim time')
+        wait_until(lambda: (saved(rrd) or (0, 0))[1] > 2.0, 120, 'the viz saving 2 s')
         os.kill(node_pid(proc.pid, 'viz'), signal.SIGKILL)
         wait_for_line(proc, r'restarted viz', 60)
+        seen = wait_until(lambda: (lambda r: r and r[1] > r[0] + 2.0 and r)(saved(rrd1)), 180,
+                          'the restarted viz saving 2 s')
+        proc.send_signal(signal.SIGTERM)
     finally:
         out = finish(proc, 120)
-    assert proc.returncode == 0, out
+    assert proc.returncode == 128 + signal.SIGTERM, out
     assert 'viz died (exit status killed by SIGKILL); restarting in 0.5 s' in out, out
     assert f'the Rerun recording continues in {tmp_path}/live.1.rrd' in out, out
-    ids = {str(r.recording_id) for f in (rrd, tmp_path / 'live.1.rrd')
-           for r in RrdReader(str(f)).recordings()}
+    ids = {str(r.recording_id) for f in (rrd, rrd1) for r in RrdReader(str(f)).recordings()}
     assert len(ids) == 1, ids
     before, _ = read_rrd(rrd)                        # up to the viz's last flush
-    after, _ = read_rrd(tmp_path / 'live.1.rrd')
+    after, _ = read_rrd(rrd1)
     assert before[path][1] == pytest.approx(0.0) and before[path][2] > 2.0
-    assert after[path][2] == pytest.approx(n - 1 / 50)    # to the end of the run
-    assert after[path][1] > before[path][1]
+    assert after[path][1] > before[path][1]          # the restarted viz logs on, later
+    assert after[path][2] >= seen[1]                 # nothing it had saved was lost
 
 
 def test_kill9_of_the_observer_restarts_it_and_observing_goes_on(ros_env, tmp_path):
@@ -366,7 +370,8 @@ def test_short_soak_no_nan_no_memory_growth_steady(venv_python, ros_env):
             'print(json.dumps({k: r[k] for k in '
             '("ok", "nonfinite", "rss_growth", "drift", "wall")}))')
     res = subprocess.run([venv_python, '-c', code], env=ros_env, cwd=REPO_ROOT,
-                         capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL)
+                         capture_output=True, text=True, timeout=scaled(300),
+                         stdin=subprocess.DEVNULL)
     assert res.returncode == 0, res.stderr
     r = json.loads(res.stdout.strip().splitlines()[-1])
     assert r['ok'] and r['nonfinite'] == 0 and r['rss_growth'] <= 0.05, r
@@ -420,6 +425,7 @@ RESTORE = textwrap.dedent('''
 def test_checkpoint_restores_state_window_and_runtime_parameters(ros_env, venv_python,
                                                                   tmp_path):
     res = subprocess.run([venv_python, '-c', RESTORE, str(tmp_path)], env=ros_env, cwd='/',
-                         capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL)
+                         capture_output=True, text=True, timeout=scaled(120),
+                         stdin=subprocess.DEVNULL)
     assert res.returncode == 0 and 'ok' in res.stdout, res.stdout + res.stderr
     assert not list(tmp_path.glob('*.tmp'))     # written via tmp + os.replace

@@ -6,13 +6,16 @@ monitoring series (``<block>/monitor``, copd_twin_msgs/SignalWindow; none if the
 monitors). It holds no physiology: the block does all of it, exactly as in
 :class:`copd_twin.model.loop.ClosedLoop`.
 
-Window discipline: windows are advanced strictly in index order, k = 0, 1, ...; the input of
-window k is held until the node may advance it. A message that repeats a window (``duplicate``),
-skips ahead (``out_of_order``) or is unusable (``wrong_n_samples``, ``wrong_length``,
-``wrong_sample_period``, ``wrong_stamp``, ``non_finite``) is rejected: counted per reason on
+Window discipline (:mod:`copd_twin.nodes.sequencing`, ROS-free): windows are advanced strictly
+in index order, k = 0, 1, ...; the input of window k is held until the node may advance it. A
+message that repeats a window (``duplicate``), skips ahead (``out_of_order``) or is unusable
+(``wrong_n_samples``, ``wrong_length``, ``wrong_sample_period``, ``wrong_stamp``,
+``non_finite``: :mod:`copd_twin.nodes.window_codec`) is rejected: counted per reason on
 ``diagnostics`` and dropped; the node keeps waiting for the right window. The window after
 the end of the run (the process's output of the last window, blood gases of window
-``windows``) is not advanced.
+``windows``) is not advanced. A kernel that fails inside a window stops the node with one line
+(``kernel_error``); the window's input and the checkpoint before it are kept, so its supervisor
+restarts it from there, or the run ends with that line.
 
 Restarts (see :mod:`copd_twin.nodes.checkpoint`): with a ``checkpoint_dir`` the node saves its
 state after every window, before publishing the window's output, and a node started again
@@ -33,7 +36,6 @@ and advances window k only once ``/clock`` has reached t_k = k W.
 
 from __future__ import annotations
 
-import array
 import json
 import math
 import os
@@ -52,25 +54,15 @@ from diagnostic_msgs.msg import KeyValue
 
 from . import checkpoint
 from .common import (CLOCK_TOPIC, QOS_CLOCK, QOS_LOOP, QOS_STATUS_READER, STATUS_TOPIC, TwinNode,
-                     guarded, leads, message_class, monitor_topic, run_node, time_msg, window_ns)
+                     guarded, leads, message_class, monitor_topic, run_node, window_ns)
 from .parameters import declare_model_parameters, declare_string, param_groups
+from .sequencing import KernelError, Rejected, WindowSequence
+from .window_codec import WindowCodec, to_array  # noqa: F401 (to_array: for drive_node)
 
-CACHE = 8                 # output messages kept for re-sending
 RESEND_AFTER = 2.0        # s (wall) waiting for an input before asking for it again
 RESEND_PERIOD = 0.5       # s (wall) between requests after a restart
 MATCH_TIMEOUT = 10.0      # s (wall) a restarted node waits for its writers to match the readers
 RESTARTS_ENV = "COPD_TWIN_RESTARTS"   # set by the launcher: how often this node was restarted
-
-
-class Rejected(Exception):
-    def __init__(self, reason: str, detail: str):
-        super().__init__(detail)
-        self.reason = reason
-
-
-def to_array(a: np.ndarray) -> array.array:
-    """A float64 numpy array as the array.array('d') rclpy stores float64[] in (one memcpy)."""
-    return array.array("d", np.ascontiguousarray(a, dtype=np.float64).tobytes())
 
 
 def warm_up(block_cls, params, scenario) -> None:
@@ -94,19 +86,15 @@ class BlockNode(TwinNode):
     def __init__(self, block_cls):
         super().__init__(block_cls.name)
         self.params, self.scenario = declare_model_parameters(self, param_groups(block_cls))
-        self.block = block_cls(self.params, self.scenario)
-        self.state_arrays = self.block.initial_state()
+        block = block_cls(self.params, self.scenario)
         warm_up(block_cls, self.params, self.scenario)
-        self.n = self.block.n
-        self.dt = self.block.dt
+        self.n = block.n
+        self.dt = block.dt
         self.window_ns = window_ns(self.n, self.dt)
-        self.k = 0                       # next window to advance
-        self.pending = None              # decoded input of window k, waiting to be advanced
-        self.clock_ns = -1               # latest /clock (leading block only)
         self.leading = leads(block_cls)
-        self.n_windows = None            # known once the node joined the run
+        self.seq = WindowSequence(block, block.initial_state(), self.window_ns, self.leading)
+        self.codec = WindowCodec(block, self.window_ns)
         self.start_info = None           # the coordinator's status when it started the run
-        self.cache = {}                  # output index -> (output msg, monitor msg or None)
         self.requests = 0                # times we asked for our input (status 'requests')
         self.need = None                 # {topic: index} we ask for
         self.t_input = self.wall_now()   # last progress (input, clock or advance)
@@ -124,9 +112,8 @@ class BlockNode(TwinNode):
             if cp.window_ns != self.window_ns:
                 raise ValueError(f"{cp.path}: window {cp.window_ns} ns, this node uses "
                                  f"{self.window_ns} ns")
-            self.state_arrays = {k: cp.state[k].astype(np.asarray(v).dtype, copy=False)
-                                 .reshape(np.shape(v)) for k, v in self.state_arrays.items()}
-            self.k = cp.next_window
+            self.state_arrays = self.checkpoint_state(cp)
+            self.seq.k = cp.next_window
             changed = {k: v for k, v in cp.runtime.items() if v != self.runtime_value(k)}
             if changed:                 # runtime changes made before the restart (fit node)
                 self.block = block_cls(validate(self.block.params, changed), self.scenario)
@@ -155,6 +142,19 @@ class BlockNode(TwinNode):
             f"{b.name} block ready: window {self.n} x {self.dt:g} s, "
             f"in '{self.resolve_topic_name(b.input_signal.topic)}', "
             f"out '{self.out_pub.topic_name}'" + (", gated on /clock" if self.leading else ""))
+
+    # --- the sequence's parts, by their old names (subclasses and tests use them) -----------
+    block = property(lambda self: self.seq.block,
+                     lambda self, b: setattr(self.seq, "block", b))
+    state_arrays = property(lambda self: self.seq.state,
+                            lambda self, s: setattr(self.seq, "state", s))
+    k = property(lambda self: self.seq.k)
+    pending = property(lambda self: self.seq.pending)
+
+    def checkpoint_state(self, cp) -> dict:
+        """The state arrays of checkpoint ``cp``, with this block's dtypes and shapes."""
+        return {k: cp.state[k].astype(np.asarray(v).dtype, copy=False).reshape(np.shape(v))
+                for k, v in self.seq.state.items()}
 
     # --- protocol ------------------------------------------------------------------------
     def status_extra(self) -> dict:
@@ -187,44 +187,41 @@ class BlockNode(TwinNode):
         every reader they had (the recorder too, which asks for nothing: a re-published window
         it had not matched yet would be missing from the recording), or after
         ``MATCH_TIMEOUT`` with a warning (a reader that died is not waited for)."""
-        if self.restored is not None and self.n_windows is None:
+        if self.restored is not None and self.seq.n_windows is None:
             unmatched = self.unmatched()
             if unmatched and self.wall_now() - self.t_restart < MATCH_TIMEOUT:
                 return
             if unmatched:
                 self.report("unmatched", "resuming with readers missing: " + ", ".join(
                     f"{t} {m}/{e}" for t, (m, e) in unmatched.items()))
-        self.n_windows = int(self.start_info["windows"])
+        self.seq.start(self.start_info["windows"])
         self.t_input = self.wall_now()
         cp = self.restored
         if cp is not None:              # re-publish the last output (readers drop duplicates)
-            mon = (self.encode_monitors(cp.next_window - 1, cp.monitors)
+            mon = (self.codec.encode_monitors(cp.next_window - 1, cp.monitors)
                    if self.mon_pub is not None and cp.monitors is not None else None)
-            self.send(cp.out_index, self.encode(self.out_type, cp.out_index, cp.output), mon)
+            self.send(cp.out_index, self.codec.encode(self.out_type, cp.out_index, cp.output),
+                      mon)
         elif self.leading and self.k == 0:
             initial = self.block.initial_output(self.state_arrays)
-            self.send(0, self.encode(self.out_type, 0, initial), None)
+            self.send(0, self.codec.encode(self.out_type, 0, initial), None)
         self.try_advance()
 
     # --- re-sending ------------------------------------------------------------------------
     def send(self, index: int, msg, mon) -> None:
-        self.cache[index] = (msg, mon)
-        while len(self.cache) > CACHE:
-            del self.cache[min(self.cache)]
+        self.seq.remember(index, (msg, mon))
         self.out_pub.publish(msg)
         if mon is not None:
             self.mon_pub.publish(mon)
 
     def waiting(self) -> bool:
         """Running and waiting for the input (or, leading, the clock) of window k."""
-        if self.n_windows is None or self.finished or self.k >= self.n_windows:
-            return False
-        return self.pending is None or (self.leading and self.clock_ns < self.k * self.window_ns)
+        return not self.finished and self.seq.waiting()
 
     @guarded
     def check_input(self) -> None:
         """Ask for the input of window k if it is overdue (at once after a restart)."""
-        if self.start_info is not None and self.n_windows is None:
+        if self.start_info is not None and self.seq.n_windows is None:
             self.resume_when_matched()
         if not self.waiting():
             return
@@ -234,9 +231,7 @@ class BlockNode(TwinNode):
             return
         self.t_request = now
         self.requests += 1
-        self.need = {self.block.input_signal.topic: self.k} if self.pending is None else {}
-        if self.leading:
-            self.need[CLOCK_TOPIC] = self.k * self.window_ns
+        self.need = self.seq.need(self.block.input_signal.topic, CLOCK_TOPIC)
         self.publish_status()
 
     @guarded
@@ -250,8 +245,9 @@ class BlockNode(TwinNode):
             return
         self.answered[peer] = requests
         index = (info.get("need") or {}).get(self.block.output_signal.topic)
-        if index is not None and int(index) in self.cache:
-            msg, mon = self.cache[int(index)]
+        sent = self.seq.cached(int(index)) if index is not None else None
+        if sent is not None:
+            msg, mon = sent
             self.out_pub.publish(msg)
             if mon is not None:
                 self.mon_pub.publish(mon)
@@ -265,9 +261,7 @@ class BlockNode(TwinNode):
     # --- inputs --------------------------------------------------------------------------
     @guarded
     def on_clock(self, msg: Clock) -> None:
-        ns = msg.clock.sec * 1_000_000_000 + msg.clock.nanosec
-        if ns > self.clock_ns:
-            self.clock_ns = ns
+        if self.seq.clock(msg.clock.sec * 1_000_000_000 + msg.clock.nanosec):
             self.t_input = self.wall_now()
         self.try_advance()
 
@@ -275,38 +269,12 @@ class BlockNode(TwinNode):
     def on_input(self, msg) -> None:
         k = int(msg.window.index)
         try:
-            if k < self.k or (k == self.k and self.pending is not None):
-                raise Rejected("duplicate", f"window {k} already received (next is {self.k})")
-            if k > self.k:
-                raise Rejected("out_of_order", f"window {k} arrived, expected {self.k}")
-            self.pending = self.decode(msg)
+            self.seq.receive(k, lambda: self.codec.decode(msg))
             self.t_input = self.wall_now()
         except Rejected as e:
             self.report(e.reason, f"rejected {self.block.input_signal.topic} window {k}: {e}")
             return
         self.try_advance()
-
-    def decode(self, msg) -> dict:
-        """The input message as {field: float64 array of n}, or Rejected."""
-        w = msg.window
-        if w.n_samples != self.n:
-            raise Rejected("wrong_n_samples", f"n_samples {w.n_samples}, expected {self.n}")
-        if not math.isclose(w.sample_period, self.dt, rel_tol=1e-9):
-            raise Rejected("wrong_sample_period",
-                           f"sample_period {w.sample_period:g}, expected {self.dt:g}")
-        stamp = w.stamp.sec * 1_000_000_000 + w.stamp.nanosec
-        if stamp != w.index * self.window_ns:
-            raise Rejected("wrong_stamp", f"stamp {stamp} ns, expected "
-                                          f"{w.index * self.window_ns} ns")
-        u = {}
-        for name in self.block.input_names:
-            a = np.frombuffer(getattr(msg, name), dtype=np.float64).copy()
-            if a.size != self.n:
-                raise Rejected("wrong_length", f"{name} has {a.size} samples, expected {self.n}")
-            if not np.isfinite(a).all():
-                raise Rejected("non_finite", f"{name} is not finite")
-            u[name] = a
-        return u
 
     # --- runtime parameter updates (the fit node) -----------------------------------------
     def runtime_value(self, name: str) -> float:
@@ -342,54 +310,41 @@ class BlockNode(TwinNode):
     def try_advance(self) -> None:
         """Advance window k if its input is here, the run started and (leading) the clock
         reached t_k."""
-        if self.pending is None or self.n_windows is None:
+        if not self.seq.ready():
             return
-        if self.k >= self.n_windows:
-            self.pending = None          # the process's output of the last window: not used
-            return
-        if self.leading and self.clock_ns < self.k * self.window_ns:
-            return
-        k, u, self.pending = self.k, self.pending, None
         if self.retune_pending:
             self.apply_retune()
-        self.before_advance(k)
+        self.before_advance(self.k)
+        restore = None
+        if self.checkpoint_dir and self.k > 0:      # the state before window k is on disk
+            def restore():
+                return self.checkpoint_state(checkpoint.load(self.checkpoint_dir,
+                                                             self.block.name))
         try:
-            y, monitors = self.block.advance(k, self.state_arrays, u)
-        except ValueError as e:
-            self.report("rejected_by_block", f"window {k}: {e}")
+            done = self.seq.advance(restore)
+        except Rejected as e:
+            self.report(e.reason, str(e))
             return
-        self.k = k + 1
+        except KernelError as e:
+            self.fail("kernel_error", str(e))
+            return
         self.t_input = self.wall_now()
-        out_index = k + 1 if self.leading else k
         if self.checkpoint_dir:         # before publishing: the disk is never behind the twin
             checkpoint.save(self.checkpoint_dir, checkpoint.Checkpoint(
-                self.block.name, self.k, out_index, self.window_ns, self.state_arrays, y,
-                monitors if self.mon_pub is not None else None,
+                self.block.name, self.k, done.out_index, self.window_ns, self.state_arrays,
+                done.outputs, done.monitors if self.mon_pub is not None else None,
                 {name: self.runtime_value(name) for name in RUNTIME}))
-        self.send(out_index, self.encode(self.out_type, out_index, y),
-                  self.encode_monitors(k, monitors) if self.mon_pub is not None else None)
+        mon = (self.codec.encode_monitors(done.k, done.monitors, self.block)
+               if self.mon_pub is not None else None)
+        self.send(done.out_index, self.codec.encode(self.out_type, done.out_index, done.outputs),
+                  mon)
 
-    def window_info(self, w, index: int) -> None:
-        w.stamp = time_msg(index * self.window_ns)
-        w.index = index
-        w.sample_period = self.dt
-        w.n_samples = self.n
-
-    def encode(self, msg_type, index: int, y: dict):
-        msg = msg_type()
-        self.window_info(msg.window, index)
-        for name, a in y.items():
-            setattr(msg, name, to_array(a))
-        return msg
-
-    def encode_monitors(self, k: int, monitors: np.ndarray) -> SignalWindow:
-        msg = SignalWindow()
-        self.window_info(msg.window, k)
-        msg.block = self.block.name
-        msg.names = list(self.block.monitor_names)
-        msg.units = [m[1] for m in self.block.monitors]
-        msg.data = to_array(monitors.reshape(-1))
-        return msg
+    def fail(self, reason: str, text: str) -> None:
+        """Stop this node with one line (exit status 1): what cannot be retried here."""
+        self.report(reason, text, DiagnosticStatus.ERROR)
+        self.get_logger().error(text)
+        self.exit_code = 1
+        self.finished = True
 
 
 def main(block_cls, argv=None) -> int:
