@@ -103,7 +103,7 @@ def measure(seconds: float, hz: float, ns: str, twin: bool = True, on_start=None
     from rclpy.node import Node
     from rosgraph_msgs.msg import Clock
     from copd_twin_msgs.msg import Observation, PulseOximetry
-    from copd_twin.nodes.common import QOS_CLOCK, make_executor
+    from copd_twin.nodes.protocol import QOS_CLOCK, make_executor
     from copd_twin.nodes import stream_codec as codec
 
     rclpy.init(args=["bench", "--ros-args", "-r", f"/clock:=/{ns}/clock"])

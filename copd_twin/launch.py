@@ -30,6 +30,7 @@ options; 130 / 143 = stopped by SIGINT / SIGTERM.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import importlib.util
 import os
 import re
@@ -237,6 +238,62 @@ def run_dir_base() -> str | None:
     return str(shm) if roomy and os.access(shm, os.W_OK) else None
 
 
+# --- the plan: which processes, with which parameters (pure; test/test_launch_plan.py) -----------
+@dataclasses.dataclass
+class NodePlan:
+    name: str                  # the node: clock, sensor, ..., recorder, viz, observer, drive
+    label: str                 # prefix of its output lines (ns/name)
+    params: dict               # its ROS parameters (written to <run dir>/<name>.yaml)
+    ros_args: list             # its remappings
+
+    def command(self, param_files: list) -> list:
+        return [sys.executable, "-m", f"copd_twin.nodes.{self.name}_node", "--ros-args",
+                *self.ros_args, *[a for f in param_files for a in ("--params-file", str(f))]]
+
+
+@dataclasses.dataclass
+class LaunchPlan:
+    nodes: list                # the NodePlans started here, the coordinator first
+    participants: list         # every node of the twin the coordinator waits for
+    files: dict                # {path: text} to write before the nodes start
+
+
+def make_plan(args, settings: dict, viz: bool, run_dir: Path) -> LaunchPlan:
+    """The processes of a launch from its checked options (``settings`` of
+    :func:`check_options`); ``viz``: the viz node is wanted and installed; ``run_dir`` the run
+    directory (named, not touched). LaunchError for a bad ``--nodes``."""
+    ns = settings["namespace"]
+    names = ["clock", *BLOCKS]
+    if args.record:
+        names.append("recorder")
+    if args.observe is not None:
+        names.append("observer")
+    if settings["drive"]:
+        names.append("drive")
+    if viz:
+        names.append("viz")
+    participants = [n for n in names if n != "clock"]
+    if args.nodes:
+        here = [n.strip() for n in args.nodes.split(",") if n.strip()]
+        unknown = [n for n in here if n not in names]
+        if unknown:
+            raise LaunchError(f"--nodes: {', '.join(unknown)} not in this twin "
+                              f"(valid: {', '.join(names)})")
+        names = [n for n in names if n in here]
+    params = node_parameters(args, settings, participants,
+                             run_dir / "checkpoints" if args.max_restarts else None)
+    files = {}
+    if settings["drive"] and settings["drive"]["yaml"] is not None:
+        drive_file = run_dir / "drive-streams.yaml"
+        files[drive_file] = settings["drive"]["yaml"]
+        params["drive"]["config"] = str(drive_file)
+    remap = ["-r", f"__ns:=/{ns}", "-r", f"/clock:=/{ns}/clock"] if ns else []
+    remaps = node_remaps(settings)
+    nodes = [NodePlan(n, f"{ns}/{n}" if ns else n, params[n], [*remap, *remaps.get(n, [])])
+             for n in names]
+    return LaunchPlan(nodes, participants, files)
+
+
 def user_params_file(name: str):
     """config/<name>.yaml (per-node ROS parameters), if there is one."""
     try:
@@ -334,33 +391,17 @@ def run_launch(args) -> int:
         print(f"copd-twin launch: error: {e}", file=sys.stderr)
         return 2
     ns = settings["namespace"]
-    names = ["clock", *BLOCKS]
-    if args.record:
-        names.append("recorder")
-    if args.observe is not None:
-        names.append("observer")
-    if settings["drive"]:
-        names.append("drive")
-    if viewer.enabled and viz_available():
-        names.append("viz")
-    participants = [n for n in names if n != "clock"]
-    if args.nodes:
-        here = [n.strip() for n in args.nodes.split(",") if n.strip()]
-        unknown = [n for n in here if n not in names]
-        if unknown:
-            print(f"copd-twin launch: error: --nodes: {', '.join(unknown)} not in this twin "
-                  f"(valid: {', '.join(names)})", file=sys.stderr)
-            return 2
-        names = [n for n in names if n in here]
     run_dir = Path(tempfile.mkdtemp(prefix="copd-twin-launch-", dir=run_dir_base()))
-    params = node_parameters(args, settings, participants,
-                             run_dir / "checkpoints" if args.max_restarts else None)
-    if settings["drive"] and settings["drive"]["yaml"] is not None:
-        drive_file = run_dir / "drive-streams.yaml"
-        drive_file.write_text(settings["drive"]["yaml"])
-        params["drive"]["config"] = str(drive_file)
-    remap = ["-r", f"__ns:=/{ns}", "-r", f"/clock:=/{ns}/clock"] if ns else []
-    remaps = node_remaps(settings)
+    try:
+        plan = make_plan(args, settings, viewer.enabled and viz_available(), run_dir)
+    except LaunchError as e:
+        shutil.rmtree(run_dir, ignore_errors=True)
+        print(f"copd-twin launch: error: {e}", file=sys.stderr)
+        return 2
+    for path, text in plan.files.items():
+        path.write_text(text)
+    names = [node.name for node in plan.nodes]
+    params = {node.name: node.params for node in plan.nodes}
     lock = threading.Lock()
     children = []
     stop_signal = []
@@ -373,14 +414,11 @@ def run_launch(args) -> int:
         if "viz" in names:
             viewer.start()             # before the nodes; prints the viewer URL
             params["viz"].update(viewer.node_parameters())
-        for name in names:
-            pfile = run_dir / f"{name}.yaml"
-            pfile.write_text(yaml.safe_dump({"/**": {"ros__parameters": params[name]}}))
-            files = [f for f in (user_params_file(name), pfile) if f]
-            cmd = [sys.executable, "-m", f"copd_twin.nodes.{name}_node", "--ros-args",
-                   *remap, *remaps.get(name, []),
-                   *[a for f in files for a in ("--params-file", str(f))]]
-            children.append(Child(name, f"{ns}/{name}" if ns else name, cmd, lock))
+        for node in plan.nodes:
+            pfile = run_dir / f"{node.name}.yaml"
+            pfile.write_text(yaml.safe_dump({"/**": {"ros__parameters": node.params}}))
+            cmd = node.command([f for f in (user_params_file(node.name), pfile) if f])
+            children.append(Child(node.name, node.label, cmd, lock))
         t_end = None
         restart_at = {}                # index in children -> monotonic time of the restart
         while not stop_signal:

@@ -48,7 +48,7 @@ def follow_clock(node, ns):
     import time
     import rclpy
     from rosgraph_msgs.msg import Clock
-    from copd_twin.nodes.common import QOS_CLOCK
+    from copd_twin.nodes.protocol import QOS_CLOCK
     now = [0.0]
     node.create_subscription(Clock, f"/{ns}/clock", lambda m: now.__setitem__(
         0, m.clock.sec + m.clock.nanosec * 1e-9), QOS_CLOCK)

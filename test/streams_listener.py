@@ -33,7 +33,7 @@ def main():
     rclpy.init(args=["listener"], signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
     from copd_twin_msgs.msg import Alert, Observation
     from diagnostic_msgs.msg import DiagnosticArray, KeyValue
-    from copd_twin.nodes.common import CONTROL_TOPIC, QOS_STATUS_READER
+    from copd_twin.nodes.protocol import CONTROL_TOPIC, QOS_STATUS_READER
     node = Node("listener", namespace="/" + ns)
     data = {"observations": [], "alerts": [], "diagnostics": {}}
     done = []

@@ -434,7 +434,7 @@ def test_ros_parameter_yaml_overrides_the_preset(ros_env, venv_python, tmp_path)
 def test_config_files_are_in_sync_with_the_model(venv_python, ros_env):
     """config/<block>.yaml is what `python -m copd_twin.nodes.parameters` writes."""
     code = textwrap.dedent('''
-        from copd_twin.nodes.common import block_classes
+        from copd_twin.nodes.protocol import block_classes
         from copd_twin.nodes.parameters import config_template
         from copd_twin.model.config import config_dir
         for name, cls in block_classes().items():
@@ -452,7 +452,7 @@ def test_raw_cdr_helpers_read_index_and_clock(venv_python, ros_env):
         from rclpy.serialization import serialize_message
         from copd_twin_msgs.msg import SignalWindow, Actuation
         from rosgraph_msgs.msg import Clock
-        from copd_twin.nodes.common import cdr_window_index, cdr_clock_ns
+        from copd_twin.nodes.protocol import cdr_window_index, cdr_clock_ns
         a = Actuation(); a.window.index = 123456789012; a.window.stamp.sec = 7
         s = SignalWindow(); s.window.index = 5; s.names = ['x']
         c = Clock(); c.clock.sec = 12; c.clock.nanosec = 345

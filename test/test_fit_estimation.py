@@ -6,7 +6,7 @@ No twin runs here (fast): an exponential decay with a known solution stands in f
 import numpy as np
 import pytest
 
-from copd_twin.fit.data import (DataError, SpirometryData, VitalSigns, read_spirometry,
+from copd_twin.fit.patient_data import (DataError, SpirometryData, VitalSigns, read_spirometry,
                                 read_vital_signs, write_spirometry, write_vital_signs,
                                 fev1_from_flow_volume)
 from copd_twin.fit.estimation import Problem, fit, profile

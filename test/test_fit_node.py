@@ -13,7 +13,7 @@ import textwrap
 
 import pytest
 
-from copd_twin.fit.data import write_vital_signs
+from copd_twin.fit.patient_data import write_vital_signs
 from copd_twin.fit.synthetic import PatientPhase, vital_signs_recording
 from copd_twin.model.params import Params
 
@@ -22,7 +22,7 @@ PUBLISHER = textwrap.dedent("""
     import rclpy
     from rclpy.node import Node
     from rclpy.duration import Duration
-    from copd_twin.fit.data import read_vital_signs
+    from copd_twin.fit.patient_data import read_vital_signs
     from copd_twin.nodes import stream_codec as codec
     sys.path.insert(0, "test")
     from streams_helpers import wait_for_subscribers

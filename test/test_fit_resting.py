@@ -8,7 +8,7 @@ P_pa 1.5 mmHg, white at 1 Hz.
 import numpy as np
 import pytest
 
-from copd_twin.fit.data import VitalSigns
+from copd_twin.fit.patient_data import VitalSigns
 from copd_twin.fit.resting import RestingProblem, fit_resting, windows
 from copd_twin.fit.estimation import summarize
 from copd_twin.fit.synthetic import PatientPhase, vital_signs_recording

@@ -344,7 +344,7 @@ def test_a_stale_block_is_marked_in_the_control_loop_graph(tmp_path):
 
 
 def test_topics_are_classified_in_a_namespace():
-    from copd_twin.viz.messages import classify
+    from copd_twin.viz.from_messages import classify
     assert classify("/p1/blood_gases", "p1") == ("signal", "blood_gases")
     assert classify("/p1/process/monitor", "p1") == ("monitor", "process")
     assert classify("/p1/diagnostics", "p1") == ("diagnostics", "diagnostics")

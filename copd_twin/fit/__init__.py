@@ -6,7 +6,7 @@
 - :mod:`.online`: the ROS-free estimator that refits as measurements arrive (the ``fit`` node,
   :mod:`copd_twin.nodes.fit_node`, wraps it);
 - :mod:`.estimation`: least squares, intervals, identifiability, profile likelihood;
-- :mod:`.data`: the CSV formats; :mod:`.synthetic`: recordings made by the twin itself.
+- :mod:`.patient_data`: the CSV formats; :mod:`.synthetic`: recordings made by the twin itself.
 """
 
-from .data import DataError, read_spirometry, read_vital_signs  # noqa: F401
+from .patient_data import DataError, read_spirometry, read_vital_signs  # noqa: F401

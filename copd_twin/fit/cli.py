@@ -4,7 +4,7 @@
     copd-twin fit resting FILE [--figure vitals.png] [--json] [--save-params patient.yaml]
     copd-twin fit synthesize {spirometry,resting} OUT.csv [--set lungs.alpha=0.3 ...]
 
-File formats: :mod:`copd_twin.fit.data`. ``add_fit_parser(subparsers)`` adds the ``fit``
+File formats: :mod:`copd_twin.fit.patient_data`. ``add_fit_parser(subparsers)`` adds the ``fit``
 command to the main ``copd-twin`` parser; ``python -m copd_twin.fit`` runs it alone.
 """
 
@@ -54,7 +54,7 @@ def _save_params(path: str, preset: str | None, result) -> None:
 
 
 def cmd_fit_spirometry(args) -> int:
-    from .data import read_spirometry
+    from .patient_data import read_spirometry
     from .spirometry import fit_spirometry
 
     data = read_spirometry(args.file)
@@ -97,7 +97,7 @@ def _write_outputs(args, res, figure: str) -> bool:
 
 
 def cmd_fit_resting(args) -> int:
-    from .data import read_vital_signs
+    from .patient_data import read_vital_signs
     from .resting import NAMES, fit_resting
 
     data = read_vital_signs(args.file)
@@ -136,7 +136,7 @@ def _set_overrides(items) -> dict:
 
 
 def cmd_fit_synthesize(args) -> int:
-    from .data import write_spirometry, write_vital_signs
+    from .patient_data import write_spirometry, write_vital_signs
     from .synthetic import PatientPhase, spirometry_recording, vital_signs_recording
 
     params = apply_overrides(load_params(args.preset), _set_overrides(args.set), "--set")
@@ -163,7 +163,7 @@ def add_fit_parser(subparsers) -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="fit_command", required=True)
 
     def common(q):
-        q.add_argument("file", help="measurement CSV (formats: copd_twin/fit/data.py)")
+        q.add_argument("file", help="measurement CSV (formats: copd_twin/fit/patient_data.py)")
         q.add_argument("--preset", default=None,
                        help="base parameters: preset name or YAML (default healthy)")
         q.add_argument("--figure", default=None, help="write the measured-vs-fitted PNG here")

@@ -23,7 +23,7 @@ import time
 import numpy as np
 
 from ..model.params import Params
-from .data import VitalSigns
+from .patient_data import VitalSigns
 from .resting import fit_resting
 
 # stream signal -> the fit's vital-sign name

@@ -39,7 +39,7 @@ import numpy as np
 from ..model.loop import ClosedLoop
 from ..model.params import Params
 from ..model.scenario import Scenario
-from .data import SIGNAL_UNITS, VitalSigns
+from .patient_data import SIGNAL_UNITS, VitalSigns
 from .estimation import IDENT_PRIOR_RATIO, FitResult, Problem, fit, summarize
 from .vitals import observe, record
 

@@ -34,7 +34,7 @@ import numpy as np
 
 from ..model.params import Params
 from ..model.scenario import Spirometry
-from .data import SpirometryData
+from .patient_data import SpirometryData
 from .estimation import FitResult, Problem, fit, profile
 from .manoeuvre import Manoeuvre, ManoeuvreModel, reference_manoeuvre
 

@@ -7,7 +7,7 @@ than ``forced_flow``, quiet breathing peaks near 0.5 L/s). The manoeuvre is comp
 inspiration resumes after it (``RESUME_VOLUME`` above the lowest volume: noise-proof, unlike a
 flow threshold), when the device reports its result (a message with FEV1 or FVC), or when the
 stream has been silent for ``gap_s`` of data time (:meth:`flush`). It becomes
-:class:`~copd_twin.fit.data.SpirometryData` from the largest volume (TLC, from a 50 ms running
+:class:`~copd_twin.fit.patient_data.SpirometryData` from the largest volume (TLC, from a 50 ms running
 mean: the raw maximum sits about two noise sd high) on, exhaled volume = that level minus the
 volume (a flow-only stream is integrated, trapezoid):
 
@@ -28,7 +28,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .data import DataError, SpirometryData
+from .patient_data import DataError, SpirometryData
 
 FORCED_FLOW = 2.0        # L/s expiratory: a forced expiration (quiet breathing ~0.5 L/s)
 RESUME_VOLUME = 0.15     # L inspired after the forced expiration: the manoeuvre is over

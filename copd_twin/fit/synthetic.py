@@ -28,7 +28,7 @@ from ..model.analysis import spirometry
 from ..model.loop import ClosedLoop, simulate
 from ..model.params import Params
 from ..model.scenario import Scenario, spirometry_test
-from .data import SpirometryData, VitalSigns
+from .patient_data import SpirometryData, VitalSigns
 from .vitals import observe, record
 
 SPIRO_NOISE = {"volume": 0.02, "flow": 0.10, "static": 0.03}

@@ -53,7 +53,7 @@ from ..model.config import ConfigError
 from diagnostic_msgs.msg import KeyValue
 
 from . import checkpoint
-from .common import (CLOCK_TOPIC, QOS_CLOCK, QOS_LOOP, QOS_STATUS_READER, STATUS_TOPIC, TwinNode,
+from .protocol import (CLOCK_TOPIC, QOS_CLOCK, QOS_LOOP, QOS_STATUS_READER, STATUS_TOPIC, TwinNode,
                      guarded, leads, message_class, monitor_topic, run_node, window_ns)
 from .parameters import declare_model_parameters, declare_string, param_groups
 from .sequencing import KernelError, Rejected, WindowSequence

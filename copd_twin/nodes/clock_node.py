@@ -1,7 +1,7 @@
 """The coordinator of a twin: start-up handshake, ``/clock``, deadlines, end of run.
 
 Start: waits until every participant (parameter ``participants``) has published its status and
-every writer has matched all announced readers (see :mod:`copd_twin.nodes.common`), checks that
+every writer has matched all announced readers (see :mod:`copd_twin.nodes.protocol`), checks that
 all blocks use the same window, then publishes ``/clock`` = 0 and ``running``.
 
 Modes (window k covers sim time [t_k, t_{k+1}), t_k = k W):
@@ -43,7 +43,7 @@ from rcl_interfaces.msg import ParameterType
 from rosgraph_msgs.msg import Clock
 
 from ..model.config import ConfigError, load_scenario
-from .common import (BLOCK_NAMES, CLOCK_TOPIC, COORDINATOR, MISSING_AFTER, QOS_CLOCK, QOS_LOOP,
+from .protocol import (BLOCK_NAMES, CLOCK_TOPIC, COORDINATOR, MISSING_AFTER, QOS_CLOCK, QOS_LOOP,
                      QOS_STATUS_READER, STATUS_TOPIC, TwinNode, cdr_window_index, guarded,
                      loop_topics, message_class, run_node, time_msg, window_ns)
 from .parameters import declare, declare_double, declare_string

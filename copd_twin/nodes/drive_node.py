@@ -32,7 +32,7 @@ from ..streams.spec import DEVICES, with_overrides
 from ..streams.topics import DRIVE_FIO2_TOPIC, DRIVEN_GASES_TOPIC
 from ..streams.validate import Validator
 from .block_node import to_array
-from .common import QOS_LOOP, TwinNode, guarded, run_node
+from .protocol import QOS_LOOP, TwinNode, guarded, run_node
 from .parameters import declare_string
 
 

@@ -57,7 +57,7 @@ from ..fit.streamed import ManoeuvreAssembler
 from ..model.config import ConfigError, load_params
 from . import stream_codec as codec
 from ..streams.spec import DEVICES, SIGNALS
-from .common import BLOCK_NAMES, block_classes, run_node
+from .protocol import BLOCK_NAMES, block_classes, run_node
 from .parameters import declare, declare_double, declare_string, param_groups
 
 ESTIMATES_TOPIC = "fit/estimates"

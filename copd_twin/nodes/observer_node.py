@@ -33,7 +33,7 @@ from ..streams.spec import DEVICES
 from ..streams.topics import ALERTS_TOPIC, DIAGNOSTICS_TOPIC, observation_topic, \
     observed_signals
 from ..streams.validate import diagnostic_statuses
-from .common import TwinNode, guarded, run_node
+from .protocol import TwinNode, guarded, run_node
 from .parameters import declare, declare_double, declare_string
 
 MONITORED_BLOCKS = ("process", "actuator")

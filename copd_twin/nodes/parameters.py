@@ -182,7 +182,7 @@ def config_template(block_cls) -> str:
 if __name__ == "__main__":
     # python -m copd_twin.nodes.parameters: (re)write config/<block>.yaml for the four blocks
     from ..model.config import config_dir
-    from .common import block_classes
+    from .protocol import block_classes
     for name, cls in block_classes().items():
         path = config_dir() / f"{name}.yaml"
         path.write_text(config_template(cls))

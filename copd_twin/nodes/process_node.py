@@ -18,7 +18,7 @@ from . import stream_codec as codec
 from ..streams.drive import MeasuredFiO2
 from ..streams.topics import DRIVE_FIO2_TOPIC
 from .block_node import BlockNode
-from .common import guarded, run_node
+from .protocol import guarded, run_node
 from .parameters import declare
 
 

@@ -35,7 +35,7 @@ from rosgraph_msgs.msg import Clock
 from ..model.config import ConfigError
 from .stream_codec import QOS_ALERTS, QOS_MEASURED
 from ..streams.topics import ALERTS_TOPIC, stream_topics
-from .common import (CLOCK_TOPIC, CONTROL_TOPIC, DIAGNOSTICS_TOPIC, QOS_CLOCK_ALL,
+from .protocol import (CLOCK_TOPIC, CONTROL_TOPIC, DIAGNOSTICS_TOPIC, QOS_CLOCK_ALL,
                      QOS_DIAGNOSTICS, QOS_LOOP, QOS_STATUS_READER, STATUS_TOPIC, TwinNode,
                      cdr_clock_ns, cdr_window_index, guarded, message_class,
                      run_node, window_topics)

@@ -22,7 +22,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from . import stream_codec as codec
 from ..streams.topics import DIAGNOSTICS_TOPIC
 from ..streams.validate import diagnostic_statuses
-from .common import QOS_CLOCK, make_executor
+from .protocol import QOS_CLOCK, make_executor
 
 POLL = 0.002               # s (wall) between clock checks while waiting for a due reading
 DIAGNOSTICS_EVERY = 1.0    # s (wall)

@@ -1,6 +1,6 @@
 """The Rerun bridge of a twin: subscribes to every twin topic and logs it to Rerun.
 
-A participant of the run (status handshake of :mod:`.common`) that only reads: the loop
+A participant of the run (status handshake of :mod:`.protocol`) that only reads: the loop
 signals and every ``<block>/monitor`` (QoS as the writers: reliable, KEEP_ALL), ``diagnostics``,
 ``twin_status``, ``/clock``, the measurement streams (``measured/<stream>``) and the observer's
 ``observer/<signal>`` (best effort, which matches any writer) and ``alerts`` (as the observer
@@ -28,7 +28,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
 from ..model.config import load_scenario
-from .common import (CLOCK_TOPIC, DIAGNOSTICS_TOPIC, QOS_CLOCK, QOS_DIAGNOSTICS, QOS_LOOP,
+from .protocol import (CLOCK_TOPIC, DIAGNOSTICS_TOPIC, QOS_CLOCK, QOS_DIAGNOSTICS, QOS_LOOP,
                      QOS_STATUS_READER, STATUS_TOPIC, TwinNode, guarded, message_class,
                      run_node, window_topics)
 from .parameters import declare, declare_double, declare_string
@@ -46,7 +46,7 @@ class VizNode(TwinNode):
     def __init__(self):
         super().__init__("viz")
         import rerun as rr
-        from ..viz import messages
+        from ..viz import from_messages as messages
         from ..viz.blueprint import build_blueprint
         from ..viz.logger import FLUSH_PERIOD, RATE_HZ, TREND_RATE_HZ, TwinLogger
         from ..viz.server import GRPC_PORT, WEB_PORT, ViewerServer

@@ -12,7 +12,7 @@ import numpy as np
 
 from copd_twin_msgs.msg import SignalWindow
 
-from .common import time_msg
+from .protocol import time_msg
 from .sequencing import Rejected
 
 

@@ -138,7 +138,7 @@ def save_trace_if_asked(trace, args) -> None:
         return
     if not path.endswith(".rrd") or Path(path).exists():
         raise ValueError(f"--rerun-save {path}: a new .rrd file name is required")
-    from .replay import save_trace
+    from .recordings import save_trace
     save_trace(trace, path)
 
 
@@ -195,7 +195,7 @@ def cmd_view(args, out=sys.stdout) -> int:
         return 0
     import rerun as rr
     from .logger import TwinLogger
-    from .replay import open_recording, replay_mcap
+    from .recordings import open_recording, replay_mcap
     server = None
     if not args.save or args.serve:
         server = ViewerServer(*ports).start()

@@ -4,7 +4,7 @@ The same functions serve the live ``viz`` node (rclpy messages: ``float64[]`` fi
 ``array.array``) and the replay of a recording (rosbags messages: numpy arrays): messages are
 read by field name only.
 
-Topics, relative to the twin's namespace (see :mod:`copd_twin.nodes.common`)::
+Topics, relative to the twin's namespace (see :mod:`copd_twin.nodes.protocol`)::
 
     blood_gases, sensed_gases, drive, actuation   -> 'signal'  (loop signals, per window)
     <block>/monitor                               -> 'monitor' (SignalWindow)

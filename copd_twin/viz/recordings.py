@@ -3,7 +3,7 @@ in-process run / :class:`~copd_twin.model.loop.Trace`.
 
 An MCAP is read with ``rosbags`` (``AnyReader``; the copd_twin_msgs types registered from their
 .msg files, or taken from the bag) and every message goes through the same
-:mod:`.messages` functions as in the live ``viz`` node, so a replay looks like the live view.
+:mod:`.from_messages` functions as in the live ``viz`` node, so a replay looks like the live view.
 """
 
 from __future__ import annotations
