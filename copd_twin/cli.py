@@ -55,6 +55,7 @@ def cmd_simulate(args) -> int:
     from .model.analysis import TPSS_UNITS, tpss
     from .model.config import load_params, load_scenario
     from .model.loop import ClosedLoop
+    from .model.scenario import check_fio2
     import dataclasses
 
     params = load_params(args.preset)
@@ -62,8 +63,7 @@ def cmd_simulate(args) -> int:
     if args.duration is not None:
         scenario = dataclasses.replace(scenario, duration=args.duration)
     if args.fio2 is not None:
-        if not 0.0 <= args.fio2 <= 1.0:
-            raise ConfigError(f"--fio2 {args.fio2}: a fraction in [0, 1] (0.21 is room air)")
+        check_fio2(args.fio2, "--fio2")
         scenario = dataclasses.replace(scenario, fio2=((0.0, args.fio2),))
     if args.last <= 0 or args.last > scenario.duration:
         raise ConfigError(f"--last {args.last}: must be in (0, duration = {scenario.duration}]")

@@ -23,6 +23,7 @@ import time
 import numpy as np
 
 from ..model.params import Params
+from ..model.scenario import FIO2_RANGE
 from .patient_data import VitalSigns
 from .resting import fit_resting
 
@@ -125,7 +126,8 @@ class OnlineEstimator:
 
     def set_fio2(self, t: float, fio2: float) -> None:
         """The inspired O2 fraction from time t on (a setting: it holds)."""
-        if not (math.isfinite(fio2) and 0.0 < fio2 <= 1.0):
+        lo, hi = FIO2_RANGE          # the streams validated it already: a guard, silent
+        if not (math.isfinite(fio2) and lo <= fio2 <= hi):
             return
         self.fio2_steps.append((float(t), float(fio2)))
         self.fio2_steps.sort()

@@ -43,6 +43,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..model.scenario import FIO2_RANGE
+
 # name in the file -> (canonical signal, unit)
 VITAL_COLUMNS = {
     "spo2_percent": ("spo2", "%"),
@@ -306,9 +308,10 @@ class VitalSigns:
         if not self.signals:
             raise DataError(f"{where}: no vital-sign column (known: "
                             f"{', '.join(VITAL_COLUMNS)})")
-        if np.any(~np.isfinite(self.fio2)) or np.any((self.fio2 <= 0) | (self.fio2 > 1)):
-            raise DataError(f"{where}: fio2 must be a fraction in (0, 1] on every row "
-                            "(0.21 = room air)")
+        lo, hi = FIO2_RANGE
+        if np.any(~np.isfinite(self.fio2)) or np.any((self.fio2 < lo) | (self.fio2 > hi)):
+            raise DataError(f"{where}: fio2 must be a fraction in [{lo:g}, {hi:g}] on every "
+                            "row (0.21 = room air)")
 
     def segments(self, min_duration: float = 60.0) -> list[tuple[float, float, float]]:
         """(t_start, t_end, fio2) of the runs of constant inspired O2, in time order."""

@@ -26,6 +26,21 @@ class Spirometry(NamedTuple):
 NO_SPIROMETRY = Spirometry(enabled=0.0)
 
 
+# The one plausible range of an inspired O2 fraction, wherever one enters the twin (scenario
+# steps, --fio2, the driven setting, a measured stream, a patient file): below 5 % O2 no one is
+# ventilated or monitored, above 100 % is not a fraction.
+FIO2_RANGE = (0.05, 1.0)
+
+
+def check_fio2(v: float, what: str = "fio2") -> float:
+    """``v`` as an inspired O2 fraction, or ValueError naming ``what`` and the range."""
+    lo, hi = FIO2_RANGE
+    if not (np.isfinite(v) and lo <= v <= hi):
+        raise ValueError(f"{what} {v!r}: an inspired O2 fraction in [{lo:g}, {hi:g}] "
+                         f"(0.21 is room air)")
+    return float(v)
+
+
 def _check_steps(name: str, steps, lo: float, hi: float) -> tuple:
     out = []
     last = -np.inf
@@ -56,7 +71,7 @@ class Scenario:
     spirometry: Spirometry = NO_SPIROMETRY
 
     def __post_init__(self):
-        object.__setattr__(self, "fio2", _check_steps("fio2", self.fio2, 0.0, 1.0))
+        object.__setattr__(self, "fio2", _check_steps("fio2", self.fio2, *FIO2_RANGE))
         object.__setattr__(self, "metabolism",
                            _check_steps("metabolism", self.metabolism, 0.0, 20.0))
         if not (np.isfinite(self.duration) and self.duration > 0):

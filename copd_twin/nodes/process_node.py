@@ -8,12 +8,12 @@ else from the next window (the process monitor ``f_O2_m`` records what was used)
 keeps its recent settings (transient local), so a restarted process gets the one in force.
 """
 
-import math
 
 from copd_twin_msgs.msg import InspiredOxygen
 from rcl_interfaces.msg import ParameterType
 
 from ..model.process import Process
+from ..model.scenario import check_fio2
 from . import stream_codec as codec
 from ..streams.drive import MeasuredFiO2
 from ..streams.topics import DRIVE_FIO2_TOPIC
@@ -37,9 +37,12 @@ class ProcessNode(BlockNode):
     @guarded
     def on_fio2(self, msg: InspiredOxygen) -> None:
         t = codec.from_time(msg.header.stamp)
-        if not (math.isfinite(msg.fio2) and 0.0 < msg.fio2 <= 1.0 and t >= 0.0):
-            self.report("rejected_fio2", f"drive/fio2 {msg.fio2!r} at {t:g} s: not a "
-                                         f"fraction in (0, 1] at a sim time >= 0")
+        try:
+            check_fio2(msg.fio2, "drive/fio2")
+            if not t >= 0.0:
+                raise ValueError(f"drive/fio2 at {t:g} s: before the run")
+        except ValueError as e:
+            self.report("rejected_fio2", f"{e} (at {t:g} s)")
             return
         self.fio2.add(t, float(msg.fio2))
         self.counts["fio2_settings"] += 1

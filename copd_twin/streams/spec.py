@@ -43,6 +43,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ..model.scenario import FIO2_RANGE
+
 
 class SignalSpec(NamedTuple):
     name: str
@@ -117,7 +119,7 @@ SIGNALS = {s.name: s for s in (
     _S("p_pa_mean", "mmHg", "pressure", 2.0, 100.0, True, "mean pulmonary artery pressure"),
     _S("p_pa", "mmHg", "pressure", -10.0, 150.0, False, "pulmonary artery pressure waveform",
        waveform=True, min_gap=0.5, stale_after=10.0),
-    _S("fio2", "1", "fraction", 0.05, 1.0, True, "inspired O2 fraction (a setting: holds)",
+    _S("fio2", "1", "fraction", *FIO2_RANGE, True, "inspired O2 fraction (a setting: holds)",
        (1.0, 100.0, 0.01), min_gap=np.inf, stale_after=np.inf),
 )}
 del _S
