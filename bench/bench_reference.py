@@ -15,7 +15,8 @@ import time
 import numpy as np
 
 from copd_twin.model import circulation as cv
-from copd_twin.model.analysis import spirometry, tpss
+from copd_twin.measures.tpss import tpss
+from copd_twin.measures.spirometry import spirometry
 from copd_twin.model.config import load_params
 from copd_twin.model.loop import ClosedLoop
 from copd_twin.model.reference import reference_run

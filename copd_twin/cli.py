@@ -52,7 +52,7 @@ def _write_trace(trace, path: str, every: float) -> None:
 
 
 def cmd_simulate(args) -> int:
-    from .model.analysis import TPSS_UNITS, tpss
+    from .measures.tpss import TPSS_UNITS, tpss
     from .model.config import load_params, load_scenario
     from .model.loop import ClosedLoop
     from .model.scenario import check_fio2
@@ -85,7 +85,7 @@ def cmd_simulate(args) -> int:
 
 
 def cmd_spirometry(args) -> int:
-    from .model.analysis import SPIROMETRY_UNITS, simulated_spirometry
+    from .measures.spirometry import SPIROMETRY_UNITS, simulated_spirometry
     from .model.config import load_params
     from .model.scenario import spirometry_test
 

@@ -17,7 +17,7 @@ import pytest
 from copd_twin.fit.manoeuvre import ManoeuvreModel, reference_manoeuvre
 from copd_twin.fit.spirometry import fit_spirometry
 from copd_twin.fit.synthetic import spirometry_recording
-from copd_twin.model.analysis import spirometry
+from copd_twin.measures.spirometry import spirometry
 from copd_twin.model.loop import simulate
 from copd_twin.model.params import Params
 from copd_twin.model.scenario import spirometry_test

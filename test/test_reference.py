@@ -15,7 +15,8 @@ import pytest
 import scipy.linalg
 
 from copd_twin.model import reference as ref
-from copd_twin.model.analysis import spirometry, tpss
+from copd_twin.measures.tpss import tpss
+from copd_twin.measures.spirometry import spirometry
 from copd_twin.model.config import load_params
 from copd_twin.model.loop import ClosedLoop
 from copd_twin.model.scenario import Scenario, spirometry_test

@@ -229,7 +229,7 @@ def test_a_device_mean_is_used_as_sent():
 
 
 def test_spirometry_predicted_by_the_twins_own_manoeuvre():
-    from copd_twin.model.analysis import simulated_spirometry
+    from copd_twin.measures.spirometry import simulated_spirometry
     spiro = simulated_spirometry(load_params("small-airways"))
     observer = Observer(spirometry=spiro)
     r = Reading(2.0, "spirometry", {"fev1": 1.9, "fvc": 3.6, "flow": np.array([]),

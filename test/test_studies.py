@@ -11,7 +11,7 @@ import time
 import numpy as np
 import pytest
 
-from copd_twin.model.analysis import tpss
+from copd_twin.measures.tpss import tpss
 from copd_twin.model.loop import simulate
 from copd_twin.model.params import Params
 from copd_twin.model.scenario import Scenario

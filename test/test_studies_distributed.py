@@ -7,7 +7,7 @@ the in-process study value exactly (the nodes move the same arrays).
 
 import numpy as np
 
-from copd_twin.model.analysis import spirometry
+from copd_twin.measures.spirometry import spirometry
 from copd_twin.model.config import load_params, load_scenario
 from copd_twin.model.loop import Trace, simulate
 from copd_twin.model.signals import LOOP, field_names

@@ -8,7 +8,8 @@ import functools
 import numpy as np
 import pytest
 
-from copd_twin.model.analysis import spirometry, tpss
+from copd_twin.measures.tpss import tpss
+from copd_twin.measures.spirometry import spirometry
 from copd_twin.model.config import load_params
 from copd_twin.model.loop import simulate
 from copd_twin.model.scenario import Scenario, spirometry_test

@@ -9,7 +9,7 @@ rr = pytest.importorskip("rerun")
 
 from rerun.chunk import RrdReader  # noqa: E402
 
-from copd_twin.model.analysis import spirometry  # noqa: E402
+from copd_twin.measures.spirometry import spirometry  # noqa: E402
 from copd_twin.model.loop import ClosedLoop  # noqa: E402
 from copd_twin.model.scenario import spirometry_test  # noqa: E402
 from copd_twin.viz import entities as ent  # noqa: E402
@@ -274,7 +274,7 @@ def test_raw_cdr_decoding_matches_the_ros_deserialization():
 
 def test_measurements_observations_and_alerts_are_logged(tmp_path):
     from types import SimpleNamespace as NS
-    from copd_twin.viz import messages
+    from copd_twin.viz import from_messages as messages
     path = tmp_path / "measured.rrd"
     rec = rr.RecordingStream("copd_twin")
     rec.save(str(path))
@@ -309,7 +309,7 @@ def test_a_stale_block_is_marked_in_the_control_loop_graph(tmp_path):
     """The coordinator's ``stale`` diagnostic (realtime: a block missing) turns that block's
     graph node red with 'STALE: no output' at once, and back when it returns."""
     from types import SimpleNamespace as NS
-    from copd_twin.viz import messages
+    from copd_twin.viz import from_messages as messages
     from copd_twin.viz.logger import NODES, STALE_COLOR
     path = tmp_path / "stale.rrd"
     rec = rr.RecordingStream("copd_twin")

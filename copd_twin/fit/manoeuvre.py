@@ -23,6 +23,7 @@ import functools
 
 import numpy as np
 
+from ..measures.breaths import onsets
 from ..model.actuator import BOOST, FORCED
 from ..model.loop import ClosedLoop
 from ..model.params import Params
@@ -152,8 +153,8 @@ class ManoeuvreModel:
         n1 = int(round(1.0 / dt))
         fev1 = float(expired[min(n1, expired.size - 1)])
         quiet = q[:i_b]
-        onsets = np.flatnonzero((quiet[1:] > 0) & (quiet[:-1] <= 0)) + 1
-        frc = float(np.mean(v[onsets])) if onsets.size else float(v[i_b])
+        starts = onsets(quiet)
+        frc = float(np.mean(v[starts])) if starts.size else float(v[i_b])
         start = max(i_b - int(round(1.0 / dt)), 0)
         return Manoeuvre(t, expired, flow, tlc, rv, frc, fev1, tlc - rv,
                          v[start:end].copy(), (np.arange(start, end) - i_f) * dt)

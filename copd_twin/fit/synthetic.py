@@ -24,7 +24,7 @@ import dataclasses
 
 import numpy as np
 
-from ..model.analysis import spirometry
+from ..measures.spirometry import spirometry
 from ..model.loop import ClosedLoop, simulate
 from ..model.params import Params
 from ..model.scenario import Scenario, spirometry_test

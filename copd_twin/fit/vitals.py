@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..measures.breaths import onsets
 from ..model.loop import Trace
 
 SIGNALS = ("spo2", "etco2", "respiratory_rate", "heart_rate", "p_pa", "pao2", "paco2",
@@ -35,19 +36,19 @@ def _bin_means(x: np.ndarray, per: int) -> np.ndarray:
 def _breath_held(trace: Trace, per: int, n_bins: int) -> dict:
     """Per-breath values held until the next onset, sampled at the end of each bin."""
     q = trace["process.airflow"]
-    onsets = np.flatnonzero((q[1:] > 0.0) & (q[:-1] <= 0.0)) + 1
+    starts = onsets(q)
     ends = (np.arange(n_bins) + 1) * per - 1
-    if onsets.size < 2:
+    if starts.size < 2:
         nan = np.full(n_bins, np.nan)
         return {"etco2": nan, "respiratory_rate": nan, "minute_ventilation": nan}
     pco2 = trace["process.p_CO2_al"]
     dt = trace.dt
-    period = np.diff(onsets) * dt                                   # breath k: onsets[k]..[k+1]
+    period = np.diff(starts) * dt                                   # breath k: starts[k]..[k+1]
     insp = np.clip(q, 0.0, None)
     cum = np.concatenate([[0.0], np.cumsum(insp) * dt])
-    vol = cum[onsets[1:]] - cum[onsets[:-1]]
-    etco2 = pco2[onsets[1:] - 1]                                    # end of breath k's expiration
-    k = np.searchsorted(onsets[1:], ends, side="right") - 1         # last completed breath
+    vol = cum[starts[1:]] - cum[starts[:-1]]
+    etco2 = pco2[starts[1:] - 1]                                    # end of breath k's expiration
+    k = np.searchsorted(starts[1:], ends, side="right") - 1         # last completed breath
     k = np.clip(k, 0, None)
     return {"etco2": etco2[k], "respiratory_rate": 60.0 / period[k],
             "minute_ventilation": vol[k] * 60.0 / period[k]}

@@ -91,8 +91,8 @@ Monitors and Trace
 :func:`reference_run` returns a :class:`loop.Trace` with the series of the composed loop
 (``process.*``, ``actuator.*``, ``controller.*`` monitors and the ``signals.*`` of the four
 loop signals), sampled at each grid point t_i (state at the interval start, like the blocks'
-monitors), flows q_av, q_sa, q_pa as interval means, so :func:`analysis.tpss` and
-:func:`analysis.spirometry` work on it unchanged; plus ``reference.steps`` and
+monitors), flows q_av, q_sa, q_pa as interval means, so :func:`copd_twin.measures.tpss.tpss` and
+:func:`copd_twin.measures.spirometry.spirometry` work on it unchanged; plus ``reference.steps`` and
 ``reference.rejected`` (DOPRI5 steps per interval) and a ``solver`` summary attribute.
 """
 

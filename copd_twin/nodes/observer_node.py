@@ -62,7 +62,7 @@ class ObserverNode(TwinNode):
         params = load_params(preset or None)
         spirometry = None
         if self.config["observer"].get("predict_spirometry", True):
-            from ..model.analysis import simulated_spirometry     # ~1 s, once
+            from ..measures.spirometry import simulated_spirometry     # ~1 s, once
             spirometry = simulated_spirometry(params)
         self.observer = Observer(self.config, params.blood, spirometry)
         self._prev_snapshot = None

@@ -48,7 +48,7 @@ class Obs:
 
 
 class Observer:
-    """``spirometry``: the twin's own (:func:`~copd_twin.model.analysis.simulated_spirometry`)
+    """``spirometry``: the twin's own (:func:`~copd_twin.measures.spirometry.simulated_spirometry`)
     for the FEV1, FVC and FEV1/FVC predictions (NaN without it)."""
 
     def __init__(self, config: dict | None = None, blood: Blood | None = None,

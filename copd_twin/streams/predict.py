@@ -22,7 +22,7 @@ ph                 -log10 of the [H+] that puts that bicarbonate in equilibrium 
 p_pa, p_pa_mean    P_pa(t); its mean over the ``p_pa_mean_window`` seconds before t
 fio2               the inspired O2 fraction the process used
 fev1, fvc,         the twin's own forced manoeuvre with its parameters (``spirometry``, from
-fev1_fvc           :func:`~copd_twin.model.analysis.simulated_spirometry`): a property of the
+fev1_fvc           :func:`~copd_twin.measures.simulated_spirometry`): a property of the
                    patient model, not of time (NaN without it)
 =================  ==========================================================================
 
@@ -38,6 +38,7 @@ import math
 
 import numpy as np
 
+from ..measures.breaths import onsets
 from ..model.gas_laws import mwc_saturation
 from ..model.params import Blood
 
@@ -52,7 +53,7 @@ PREDICTABLE = ("spo2", "pulse_rate", "heart_rate", "etco2", "respiratory_rate", 
 # the blocks whose windows a prediction comes from (default: the process)
 SOURCE = {"pulse_rate": ("actuator",), "heart_rate": ("actuator",), "hco3": ("blood_gases",),
           "ph": ("blood_gases", "process")}
-# signal -> key of model.analysis.spirometry: predicted at any time, from the model's manoeuvre
+# signal -> key of measures.spirometry.spirometry: predicted at any time, from the model's manoeuvre
 SPIROMETRY = {"fev1": "fev1_l", "fvc": "fvc_l", "fev1_fvc": "fev1_fvc"}
 RR_BREATHS = 4           # breath intervals averaged for the respiratory rate
 MAX_BREATHS = 64         # breath onsets remembered
@@ -165,8 +166,7 @@ class TwinPredictor:
         if prev is not None and abs(prev[0] + dt - t0) < 0.5 * dt:   # continues the last window
             q, pco2, va = (np.concatenate(([a], b)) for a, b in zip(prev[1:], (q, pco2, va)))
             first = t0 - dt
-        up = np.flatnonzero((q[1:] > 0.0) & (q[:-1] <= 0.0)) + 1
-        for i in up:
+        for i in onsets(q):
             self.onsets.append((first + i * dt, float(pco2[i - 1]), float(va[i])))
         self._last_flow = (t0 + (data.shape[1] - 1) * dt, float(data[3, -1]), float(data[2, -1]),
                            float(data[4, -1]))

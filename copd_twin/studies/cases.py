@@ -16,7 +16,9 @@ import json
 
 import numpy as np
 
-from ..model.analysis import spirometry, tpss
+from ..measures.breaths import onsets
+from ..measures.tpss import tpss
+from ..measures.spirometry import spirometry
 from ..model.loop import ClosedLoop
 from ..model.params import Params
 from ..model.scenario import Scenario, hypoxia_steps, spirometry_test
@@ -156,7 +158,7 @@ def measure_steps(params: Params, scenario: Scenario, step: float, last: float,
         flow.append(chunk["process.airflow"].copy())
         del chunk
     r_p, flow = np.concatenate(r_p), np.concatenate(flow)
-    on = np.flatnonzero((r_p[1:] > 0.0) & (r_p[:-1] <= 0.0)) + 1
+    on = onsets(r_p)
     inspired = np.add.reduceat(np.clip(flow, 0.0, None), on)[:-1] * dt if on.size > 1 else []
     period = np.diff(on) * dt
     breaths = {"t_s": (on[1:] * dt).tolist(),

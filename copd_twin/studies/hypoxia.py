@@ -1,7 +1,7 @@
 """Study ``hypoxia``: inspired O2 stepped 21, 18, 16, 14, 12, 10 % (after Dripps et al.).
 
 Each level is held ``Protocol.hypoxia_step`` s (300); the level's values are the mean of its
-final ``hypoxia_last`` s (200), computed with :func:`copd_twin.model.analysis.tpss`.
+final ``hypoxia_last`` s (200), computed with :func:`copd_twin.measures.tpss`.
 """
 
 from __future__ import annotations

@@ -4,7 +4,8 @@ A task (:class:`~copd_twin.studies.cases.Case` or a calibration search) has ``la
 ``key(code_version)``, ``key_material()``, ``simulated_seconds`` and ``execute(context)``.
 Its cache key is the SHA-256 of the exact parameters (``Params.to_dict()``), scenario
 (``Scenario.to_dict()``), measure and options, and the code version: a hash of the source files
-of ``copd_twin/model/`` and of the studies' measuring modules (:data:`MEASURING_SOURCES`). So a
+of ``copd_twin/model/``, ``copd_twin/measures/`` and of the studies' measuring modules
+(:data:`MEASURING_SOURCES`). So a
 rerun finds every result, and any change of a parameter, a protocol or the model's code misses.
 
 Hits are answered in the calling process; misses run in a ``ProcessPoolExecutor`` (``jobs``
@@ -46,11 +47,13 @@ _CODE_VERSION = None
 
 
 def code_version() -> str:
-    """SHA-256 over the model's source files and the studies' measuring modules."""
+    """SHA-256 over the model's and the measures' source files and the studies' measuring
+    modules."""
     global _CODE_VERSION
     if _CODE_VERSION is None:
         h = hashlib.sha256()
         files = sorted((PACKAGE_DIR / "model").glob("*.py"))
+        files += sorted((PACKAGE_DIR / "measures").glob("*.py"))
         files += [PACKAGE_DIR / rel for rel in MEASURING_SOURCES]
         for path in files:
             h.update(str(path.relative_to(PACKAGE_DIR)).encode() + b"\0")

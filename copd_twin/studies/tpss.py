@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..model.analysis import TPSS_UNITS
+from ..measures.tpss import TPSS_UNITS
 from ..model.config import presets, preset_params
 from .cases import Protocol, tpss_case
 

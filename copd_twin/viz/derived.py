@@ -3,7 +3,7 @@
 - :class:`BreathDetector`: breath by breath respiratory rate, tidal volume and minute
   ventilation from the lung volume V_A and the airflow (+ into the lungs);
 - :class:`FlowVolume`: flow-volume loop (spirogram) points, tidal and forced, and the results
-  of the forced manoeuvre (FVC, FEV1, PEFR as :func:`copd_twin.model.analysis.spirometry`);
+  of the forced manoeuvre (FVC, FEV1, PEFR as :func:`copd_twin.measures.spirometry`);
 - :class:`Alerts`: threshold alerts with hysteresis on window means (text for the event log).
 
 Every ``update`` takes one window: start time ``t0`` [s], step ``dt`` [s] and 1-D arrays of its
@@ -16,6 +16,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from ..measures.breaths import onsets_after
 from ..model.actuator import BOOST, FORCED, IDLE, RESIDUAL
 
 # Breath detection
@@ -51,10 +52,8 @@ class BreathDetector:
         """Breaths completed in this window."""
         v = np.asarray(v, dtype=float)
         q = np.asarray(q, dtype=float)
-        qq = np.concatenate(([self.q_last], q))
-        onsets = np.flatnonzero((qq[:-1] <= 0.0) & (qq[1:] > 0.0))
         done, a = [], 0
-        for i in onsets:
+        for i in onsets_after(self.q_last, q):
             t = t0 + i * dt
             seen = self.expired or bool((q[a:i] < -Q_EXPIRE).any())
             if self.t_onset is not None and (t - self.t_onset < MIN_BREATH - 1e-9 or not seen):
@@ -90,7 +89,7 @@ class FlowVolume:
     left, RV on the right), as on a clinical flow-volume loop; the view's tick labels give V_A.
     Points of windows without a manoeuvre are *tidal*, the others *forced* (deep inspiration,
     forced expiration, residual). FVC, FEV1, PEFR, TLC and RV are those of
-    :func:`copd_twin.model.analysis.spirometry`, reported as events when they are known.
+    :func:`copd_twin.measures.spirometry`, reported as events when they are known.
     """
 
     def __init__(self):

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import rerun as rr
 
-from . import messages
+from . import from_messages as messages
 from .blueprint import build_blueprint
 from .logger import TwinLogger, log_trace
 
