@@ -1,4 +1,6 @@
-"""The ``copd-twin`` command: simulate, spirometry, and the distributed twin (launch).
+"""The ``copd-twin`` command. ``simulate`` and ``spirometry`` live here; ``launch``, ``study``,
+``view``, ``replay`` and ``fit`` are added by the modules that run them (each imported only when
+its subcommand runs, so ``copd-twin --help`` stays fast).
 
 Errors are one clear line on stderr and a non-zero exit status, never a traceback.
 """

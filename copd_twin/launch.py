@@ -225,10 +225,9 @@ SHM_MIN_FREE = 512 * 2**20  # bytes free on /dev/shm to put the run directory th
 
 def run_dir_base() -> str | None:
     """Where the run directory goes: /dev/shm (tmpfs) where there is one. The blocks write
-    their checkpoints there every window (the process's is ~8 MB: its 120 s delay history):
-    13.6 ms a save on disk, 5.5 ms in memory (a 200 s lockstep run 44x -> 68x real time;
-    250x without checkpoints, --max-restarts 0). A checkpoint has to survive the node, not
-    the machine."""
+    their checkpoints there every window (the process's is ~8 MB: its 120 s delay history),
+    which costs far less in memory than on disk (bench/bench_distributed.py measures it). A
+    checkpoint has to survive the node, not the machine."""
     shm = Path("/dev/shm")
     try:
         st = os.statvfs(shm)
@@ -313,8 +312,7 @@ def viz_available() -> bool:
 # observer (its measurement -> residual latency is a requirement); the viz node lowers its own
 # priority (its parameter nice). Raising a priority needs root or CAP_SYS_NICE; where it is
 # refused the node runs at the normal one. (SCHED_FIFO was tried: no gain on the 2-core VMs,
-# whose stalls of a sleeping process, 10 ms p99, ~100 ms max, come from below the guest's
-# scheduler.)
+# whose stalls of a sleeping process come from below the guest's scheduler.)
 NICENESS = {"clock": -10, "observer": -5}
 
 

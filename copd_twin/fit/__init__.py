@@ -6,7 +6,11 @@
 - :mod:`.online`: the ROS-free estimator that refits as measurements arrive (the ``fit`` node,
   :mod:`copd_twin.nodes.fit_node`, wraps it);
 - :mod:`.estimation`: least squares, intervals, identifiability, profile likelihood;
-- :mod:`.patient_data`: the CSV formats; :mod:`.synthetic`: recordings made by the twin itself.
+- :mod:`.manoeuvre`: the twin's forced manoeuvre as a fast model of a spirometry curve;
+  :mod:`.streamed`: manoeuvres cut out of a streamed spirometer waveform; :mod:`.vitals`: the
+  twin's vital signs as a monitor would show them;
+- :mod:`.patient_data`: the CSV formats; :mod:`.synthetic`: recordings made by the twin itself;
+  :mod:`.plots`: figures of a fit; :mod:`.cli`: ``copd-twin fit``.
 """
 
 from .patient_data import DataError, read_spirometry, read_vital_signs  # noqa: F401

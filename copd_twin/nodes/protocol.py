@@ -318,7 +318,8 @@ class TwinNode(Node):
 
 # --- running a node -------------------------------------------------------------------------
 def make_executor():
-    """rclpy's EventsExecutor (2-3x less overhead) unless COPD_TWIN_EXECUTOR=single."""
+    """rclpy's EventsExecutor (less overhead per message, ../shared/ROS_ON_PIP.md) unless
+    COPD_TWIN_EXECUTOR=single."""
     if os.environ.get("COPD_TWIN_EXECUTOR", "events") == "events":
         try:
             from rclpy.experimental import EventsExecutor

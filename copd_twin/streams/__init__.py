@@ -4,6 +4,9 @@ ROS-free modules (unit-testable without DDS):
 
 - :mod:`.spec`      the measured signals: canonical unit, plausible range, unit conversions and
                     heuristics; the devices (message types and topics) that carry them
+- :mod:`.readings`  one measurement (signal, time, value or waveform, source) and the running
+                    derivations of a stream (e.g. mean P_pa of a catheter waveform)
+- :mod:`.topics`    the topic names of the measurements, observations, alerts and drive
 - :mod:`.validate`  per-sample checks with a reason for every rejection, counts per reason
 - :mod:`.sources`   readers of CSV (with a mapping YAML), WFDB and rosbag2/MCAP files
 - :mod:`.predict`   the twin's prediction of each measured signal from its monitor windows

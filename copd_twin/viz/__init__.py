@@ -6,8 +6,11 @@
 - :mod:`.logger`: :class:`~.logger.TwinLogger`, per-window column logging of any source: ROS
   messages, an in-process :class:`~copd_twin.model.loop.ClosedLoop` run or a recorded Trace;
 - :mod:`.blueprint`: the views; :mod:`.server`: the local viewer bound to 127.0.0.1 only;
-- :mod:`.replay`: ``copd-twin view`` (.rrd files and rosbag2 .mcap recordings);
-- :mod:`.cli`: the command-line pieces (``add_view_parser``, ``add_viz_arguments``).
+- :mod:`.from_messages`: twin messages (live rclpy ones or rosbags ones of a recording) to
+  TwinLogger calls; :mod:`.cdr`: loop windows decoded straight from their CDR bytes;
+- :mod:`.recordings`: recordings into Rerun (an .mcap of ``launch --record``, a Trace);
+- :mod:`.cli`: ``copd-twin view`` and the command-line pieces (``add_view_parser``,
+  ``add_viz_arguments``).
 
 The block nodes never import this package (nor rerun).
 """
