@@ -100,7 +100,7 @@ def cmd_fit_resting(args) -> int:
     from .patient_data import read_vital_signs
     from .resting import NAMES, fit_resting
 
-    data = read_vital_signs(args.file)
+    data = read_vital_signs(args.file, args.map)
     base = load_params(args.preset)
     names = tuple(args.params.split(",")) if args.params else NAMES
     res = fit_resting(data, base, names=names, exact_intervals=not args.fast, bin_s=args.bin,
@@ -186,6 +186,9 @@ def add_fit_parser(subparsers) -> argparse.ArgumentParser:
 
     q = sub.add_parser("resting", help="fit R_pa and the controller gains to vital signs")
     common(q)
+    q.add_argument("--map", default=None, metavar="MAP.yaml",
+                   help="read FILE as `copd-twin replay` does: CSV columns -> signals, units, "
+                        "time base (also a WFDB record or an MCAP without a map)")
     q.add_argument("--params", default=None,
                    help="comma-separated parameters to fit (default circulation.R_pa,"
                         "heart_rate.H_c,chemoreflex.co2_span,chemoreflex.o2_gain)")

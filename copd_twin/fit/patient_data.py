@@ -31,6 +31,11 @@ Vital signs (``copd-twin fit resting FILE``): ``time_s`` plus any of the columns
 
 ``fio2`` (inspired O2 fraction) defaults to 0.21 throughout; a change in it (a hypoxic
 challenge, supplemental O2) starts a new segment of the recording.
+
+Any other recording, one that ``copd-twin replay`` plays (a CSV with a ``--map``, a WFDB record,
+a rosbag2 MCAP of measurement messages), is read by the streams' reader with the same mapping
+and validated as a stream (:func:`vital_signs_from_recording`): a hospital export that replays
+also fits, with no rewriting.
 """
 
 from __future__ import annotations
@@ -335,7 +340,65 @@ class VitalSigns:
                           self.fio2[sel], self.source)
 
 
-def read_vital_signs(path) -> VitalSigns:
+# measured signal (copd_twin.streams.spec) -> the fit's vital sign
+FROM_STREAM = {"spo2": "spo2", "etco2": "etco2", "respiratory_rate": "respiratory_rate",
+               "heart_rate": "heart_rate", "p_pa_mean": "p_pa", "pao2": "pao2",
+               "paco2": "paco2"}
+
+
+def vital_signs_from_recording(rec) -> VitalSigns:
+    """The vital signs of a recording read and validated by
+    :func:`copd_twin.streams.sources.load_recording`: every accepted scalar sample at its time,
+    on the union of the sample times (NaN where a signal has none), the inspired O2 held from
+    each setting on (0.21 before the first). A pulse rate stands in for the heart rate where a
+    recording has no heart rate of its own."""
+    samples, fio2 = {}, []
+    for r in rec.readings:
+        for signal, t, v, _ in r.samples():
+            if not math.isfinite(v):                 # rejected by the validation, or missing
+                continue
+            if signal == "fio2":
+                fio2.append((t, v))
+            elif signal in FROM_STREAM or signal == "pulse_rate":
+                samples.setdefault(FROM_STREAM.get(signal, signal), {})[t] = v
+    pulse = samples.pop("pulse_rate", None)
+    if pulse is not None and "heart_rate" not in samples:
+        samples["heart_rate"] = pulse
+    if not samples:
+        raise DataError(f"{rec.path}: no vital sign accepted (known: "
+                        f"{', '.join(sorted(FROM_STREAM))}, pulse_rate)")
+    t = np.array(sorted({ti for d in samples.values() for ti in d}))
+    signals = {name: np.array([d.get(ti, np.nan) for ti in t]) for name, d in samples.items()}
+    f = np.full(t.size, 0.21)
+    for ts, v in sorted(fio2):
+        f[t >= ts] = v
+    return VitalSigns(t, signals, f, rec.path)
+
+
+def _own_format(path) -> bool:
+    """A CSV in this module's vital-sign format: ``time_s`` first, known column names."""
+    from ..streams.sources import StreamError, recording_kind
+    try:
+        if recording_kind(Path(path)) != "csv":
+            return False
+    except StreamError:
+        pass                     # no suffix the streams know: this format or nothing
+    try:
+        names, _, _ = _read_csv(path)
+    except DataError:
+        return False
+    return names[:1] == ["time_s"] and any(n in VITAL_COLUMNS or n in ALIASES for n in names)
+
+
+def read_vital_signs(path, mapping=None) -> VitalSigns:
+    """Vital signs from ``path``: this module's CSV format, or (with a ``mapping`` or in any
+    other format) what the streams' reader accepts (:func:`vital_signs_from_recording`)."""
+    if mapping is not None or not _own_format(path):
+        from ..streams.sources import StreamError, load_recording
+        try:
+            return vital_signs_from_recording(load_recording(path, mapping))
+        except StreamError as e:
+            raise DataError(str(e)) from None
     names, table, _ = _read_csv(path)
     if "time_s" not in names:
         raise DataError(f"{path}: the first column must be time_s (header: {','.join(names)})")
