@@ -115,6 +115,17 @@ def test_without_a_checkpoint_the_failure_says_the_state_was_not_restored():
     assert seq.pending is not None and seq.k == 0
 
 
+def test_a_checkpoint_that_cannot_be_read_still_gives_the_kernels_error():
+    seq = sequence(fail_at=0)
+    feed(seq, 0)
+
+    def unreadable():
+        raise OSError("no such checkpoint")
+    with pytest.raises(KernelError, match="RuntimeError.*state not restored .OSError: no such"):
+        seq.advance(restore=unreadable)
+    assert seq.pending is not None and seq.k == 0
+
+
 def test_the_last_outputs_are_kept_for_re_sending():
     seq = sequence()
     for i in range(CACHE + 3):

@@ -318,8 +318,10 @@ class BlockNode(TwinNode):
         restore = None
         if self.checkpoint_dir and self.k > 0:      # the state before window k is on disk
             def restore():
-                return self.checkpoint_state(checkpoint.load(self.checkpoint_dir,
-                                                             self.block.name))
+                cp = checkpoint.load(self.checkpoint_dir, self.block.name)
+                if cp is None:
+                    raise OSError(f"no checkpoint in {self.checkpoint_dir}")
+                return self.checkpoint_state(cp)
         try:
             done = self.seq.advance(restore)
         except Rejected as e:

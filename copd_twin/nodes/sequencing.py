@@ -123,9 +123,13 @@ class WindowSequence:
             self.pending = None
             raise Rejected("rejected_by_block", f"window {k}: {e}") from e
         except Exception as e:            # noqa: BLE001 - any failure of the kernel
+            kept = "not restored"
             if restore is not None:
-                self.state = restore()
-            kept = "restored to before it" if restore is not None else "not restored"
+                try:
+                    self.state = restore()
+                    kept = "restored to before it"
+                except Exception as r:    # noqa: BLE001 - still report the kernel's failure
+                    kept = f"not restored ({type(r).__name__}: {r})"
             raise KernelError(f"{self.block.name} window {k}: {type(e).__name__}: "
                               f"{str(e).splitlines()[0] if str(e) else '(no message)'} "
                               f"(input kept, state {kept})") from e
