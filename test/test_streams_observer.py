@@ -215,7 +215,25 @@ def test_mean_p_pa_from_the_waveform_alone():
         assert 5.0 < o.predicted < 25.0                                  # the twin's mean P_pa
     ph = [a for a in alerts if a.name == "pulmonary_hypertension" and a.state == RAISED]
     assert ph and ph[0].t == pytest.approx(t[0])
-    assert observer.counts.accepted["p_pa_mean"] == len(means)
+    # the counts account for what arrived (the waveform); the derived means have their own
+    assert "p_pa_mean" not in observer.counts.accepted
+    assert observer.derived_validator.counts.accepted["p_pa_mean"] == len(means)
+
+
+def test_a_rejected_derived_mean_is_not_counted_as_an_arrival():
+    """A mean of 0 mmHg (zero = not measured) derived from accepted waveform samples is
+    dropped; the stream's counts hold only what arrived (found by test_streams_fuzz)."""
+    observer = Observer()
+    readings = [Reading(float(t), "pulmonary_artery_pressure",
+                        {"pressure": np.array([0.0, 0.0]), "mean": math.nan}, 0.5)
+                for t in np.arange(0.0, 8.0, 1.0)]
+    n_samples = sum(1 for r in readings for sig, *_ in r.samples() if sig == "p_pa_mean")
+    obs, _, _ = run(observer, readings, 8.0, tick=False)
+    assert not [o for o in obs if o.signal == "p_pa_mean" and o.status != PREDICTION]
+    c = observer.counts
+    assert c.accepted.get("p_pa_mean", 0) + sum(c.rejected.get("p_pa_mean", {}).values()) == \
+        n_samples
+    assert observer.derived_validator.counts.rejected["p_pa_mean"]["zero_missing"] >= 1
 
 
 def test_a_device_mean_is_used_as_sent():

@@ -59,8 +59,11 @@ class Observer:
         window = float(obs.get("p_pa_mean_window", 5.0))
         self.predictor = TwinPredictor(blood, horizon=float(obs.get("horizon", 60.0)),
                                        p_pa_mean_window=window, spirometry=spirometry)
-        # the measured mean over the same window as the predicted one
+        # the measured mean over the same window as the predicted one; checked by a validator
+        # of its own: the counts (diagnostics) account for the samples that arrived, and a mean
+        # derived from them did not arrive
         self.means = {w: RunningMean(window) for w in WAVEFORM_MEANS}
+        self.derived_validator = Validator(self.validator.signals)
         self.alerts = AlertEngine(self.config.get("rules", []), self.config.get("streams"))
         self.publish_predictions = bool(obs.get("publish_predictions", True))
         self.max_wait = float(obs.get("max_wait", 0.0))
@@ -130,7 +133,7 @@ class Observer:
         got = self.means[signal].add(times, values)
         if got is None:
             return []
-        c = self.validator.check(mean_signal, got[0], got[1], clock=clock)
+        c = self.derived_validator.check(mean_signal, got[0], got[1], clock=clock)
         return [(mean_signal, got[0], float(c.values[0]))] if c.ok[0] else []
 
     def _observe(self, signal: str, t: float, v: float, source: str, status: int) -> Obs:
