@@ -350,4 +350,5 @@ def test_observer_live_readings(rs, clock):
     for s in MEASURED_SIGNALS:
         assert_accounted(counts, s, sum(1 for r in rs for sig, *_ in r.samples() if sig == s))
     # one observation per accepted scalar, per waveform field with an accepted sample, derived
-    assert n_obs <= sum(counts.accepted.values())
+    derived = observer.derived_validator.counts.accepted      # means from a waveform
+    assert n_obs <= sum(counts.accepted.values()) + sum(derived.values())
