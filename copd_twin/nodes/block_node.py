@@ -57,7 +57,7 @@ from .protocol import (CLOCK_TOPIC, QOS_CLOCK, QOS_LOOP, QOS_STATUS_READER, STAT
                      guarded, leads, message_class, monitor_topic, run_node, window_ns)
 from .parameters import declare_model_parameters, declare_string, param_groups
 from .sequencing import KernelError, Rejected, WindowSequence
-from .window_codec import WindowCodec, to_array  # noqa: F401 (to_array: for drive_node)
+from .window_codec import WindowCodec
 
 RESEND_AFTER = 2.0        # s (wall) waiting for an input before asking for it again
 RESEND_PERIOD = 0.5       # s (wall) between requests after a restart

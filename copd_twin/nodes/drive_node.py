@@ -31,7 +31,7 @@ from ..streams.readings import check_reading
 from ..streams.spec import DEVICES, with_overrides
 from ..streams.topics import DRIVE_FIO2_TOPIC, DRIVEN_GASES_TOPIC
 from ..streams.validate import Validator
-from .block_node import to_array
+from .window_codec import to_array
 from .protocol import QOS_LOOP, TwinNode, guarded, run_node
 from .parameters import declare_string
 
