@@ -1,7 +1,7 @@
 # Measurement streams beside the twin (copd_twin.streams): alert thresholds, stream checks,
 # observer and drive settings. `copd-twin-observer --ros-args -p config:=FILE` (or the
 # observer's `config` parameter) takes another file of this shape; keys left out keep these
-# defaults. Units are those of copd_twin/streams/spec.py (SpO2 %, pressures mmHg, rates 1/min).
+# defaults. Units are those of copd_twin/measures/catalogue.py (SpO2 %, pressures mmHg, rates 1/min).
 
 alerts:
   # name: {signal, below | above, clear_margin, for, severity, source}
@@ -28,6 +28,37 @@ alerts:
     signal: fev1_fvc
     below: 0.70
     severity: warn
+  # the twin's own state (its predictions, one per process window): the viewer's event log
+  twin_hypoxaemia:
+    signal: spo2
+    below: 90.0
+    clear_margin: 2.0
+    source: predicted
+  twin_hypercapnia:
+    signal: paco2
+    above: 50.0
+    clear_margin: 2.0
+    source: predicted
+  twin_hypocapnia:
+    signal: paco2
+    below: 30.0
+    clear_margin: 2.0
+    source: predicted
+  twin_tachycardia:
+    signal: heart_rate
+    above: 120.0
+    clear_margin: 5.0
+    source: predicted
+  twin_bradycardia:
+    signal: heart_rate
+    below: 45.0
+    clear_margin: 3.0
+    source: predicted
+  twin_tachypnoea:
+    signal: respiratory_rate
+    above: 30.0
+    clear_margin: 2.0
+    source: predicted
 
 streams:
   expected: []                # signals that must arrive: alert missing_<signal> when none is
@@ -53,6 +84,8 @@ observer:
                               # window k arrives ~0.1 s after t_k on a loaded 2-core machine);
                               # e.g. 2.0: every residual exact, a session replays identically
   diagnostics_period: 1.0     # s (wall clock) between /diagnostics publications
+  apnea_after: 15.0           # s of the twin's clock without a breath onset: alert twin_apnea
+                              # (0: no check)
 
 drive:
   fio2: scenario              # scenario | measured: the process takes measured/inspired_o2

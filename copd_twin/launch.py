@@ -90,7 +90,8 @@ def add_launch_parser(subparsers) -> argparse.ArgumentParser:
                    help="ROS namespace of the twin, /clock included")
     p.add_argument("--record", default=None, metavar="FILE.mcap",
                    help="record every twin topic into this rosbag2 MCAP file")
-    p.add_argument("--no-viz", action="store_true", help="do not start the viz node")
+    p.add_argument("--no-viz", action="store_true",
+                   help="do not start the viz node (nor the observer whose alerts it shows)")
     p.add_argument("--observe", nargs="?", const="", default=None, metavar="STREAMS.yaml",
                    help="also run the observer: predictions, residuals and alerts for the "
                         "measurement streams (thresholds: config/streams.yaml or this file)")
@@ -265,7 +266,7 @@ def make_plan(args, settings: dict, viz: bool, run_dir: Path) -> LaunchPlan:
     names = ["clock", *BLOCKS]
     if args.record:
         names.append("recorder")
-    if args.observe is not None:
+    if args.observe is not None or viz:      # the viewer's alerts are the observer's
         names.append("observer")
     if settings["drive"]:
         names.append("drive")

@@ -6,7 +6,7 @@ import pytest
 
 from copd_twin.fit.patient_data import DataError, VitalSigns
 from copd_twin.model.scenario import FIO2_RANGE, Scenario, check_fio2
-from copd_twin.streams.spec import SIGNALS
+from copd_twin.measures.catalogue import SIGNALS
 from copd_twin.streams.validate import Validator
 
 LO, HI = FIO2_RANGE

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from copd_twin.fit.patient_data import (DataError, SpirometryData, VitalSigns, read_spirometry,
-                                read_vital_signs, write_spirometry, write_vital_signs,
-                                fev1_from_flow_volume)
+                                read_vital_signs, write_spirometry, write_vital_signs)
+from copd_twin.measures.spirometry import fev1_from_flow_volume
 from copd_twin.fit.estimation import Problem, fit, profile
 from copd_twin.fit.spirometry import gold_grade
 
@@ -113,12 +113,12 @@ def test_spirometry_files_refused_with_a_reason(tmp_path, text, word):
 def test_vital_signs_segments_and_round_trip(tmp_path):
     t = np.arange(1.0, 601.0)
     fio2 = np.where(t < 300, 0.21, 0.15)
-    vs = VitalSigns(t, {"heart_rate": 64 + 0 * t, "p_pa": 19 + 0 * t}, fio2)
+    vs = VitalSigns(t, {"heart_rate": 64 + 0 * t, "p_pa_mean": 19 + 0 * t}, fio2)
     assert [s[2] for s in vs.segments()] == [0.21, 0.15]
     path = tmp_path / "v.csv"
     write_vital_signs(vs, path)
     back = read_vital_signs(path)
-    assert set(back.signals) == {"heart_rate", "p_pa"}
+    assert set(back.signals) == {"heart_rate", "p_pa_mean"}
     assert back.segments()[1][0] == pytest.approx(300.0)
     path.write_text("time_s,heart_rate_bpm,fio2\n0,64,21\n1,64,21\n")
     with pytest.raises(DataError, match="fraction"):

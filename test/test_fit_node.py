@@ -44,7 +44,7 @@ PUBLISHER = textwrap.dedent("""
         m.header.stamp = codec.to_time(t); pubs["capnography"].publish(m)
         m = codec.device_class("heart_rate")(heart_rate=s["heart_rate"][i])
         m.header.stamp = codec.to_time(t); pubs["heart_rate"].publish(m)
-        m = codec.device_class("pulmonary_artery_pressure")(mean=s["p_pa"][i])
+        m = codec.device_class("pulmonary_artery_pressure")(mean=s["p_pa_mean"][i])
         m.header.stamp = codec.to_time(t); pubs["pulmonary_artery_pressure"].publish(m)
         time.sleep(0.003)        # a device's pace (the reader keeps 200 per topic)
     for p in pubs.values():      # everything delivered before the device leaves

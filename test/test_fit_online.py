@@ -3,6 +3,7 @@ vascular resistance and stroke volume change mid-session (R_pa 0.198 -> 0.30 mmH
 H_c 68 -> 60 ml at t = 600 s); updates every 300 s on the last 300 s."""
 
 import functools
+import math
 
 import pytest
 
@@ -12,8 +13,6 @@ from copd_twin.model.params import Params
 
 BEFORE = {"circulation.R_pa": 0.198, "heart_rate.H_c": 68.0}
 AFTER = {"circulation.R_pa": 0.30, "heart_rate.H_c": 60.0}
-# the stream names the ROS topics carry (measured/pulmonary_artery_pressure: p_pa_mean)
-STREAM = {"p_pa": "p_pa_mean"}
 
 
 @functools.lru_cache(maxsize=None)
@@ -26,7 +25,7 @@ def session():
     updates = []
     for i, t in enumerate(data.t):                    # replay sample by sample, in time order
         for sig, values in data.signals.items():
-            assert est.add(STREAM.get(sig, sig), t, values[i])
+            assert est.add(sig, t, values[i]) == math.isfinite(values[i])
         if est.due(t):
             updates.append(est.update(t))
     updates.append(est.update(1200.0))

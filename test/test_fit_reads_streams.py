@@ -6,7 +6,7 @@ import pytest
 
 from copd_twin.fit.patient_data import DataError, VitalSigns, read_vital_signs, \
     write_vital_signs
-from copd_twin.streams.spec import unit_factor
+from copd_twin.measures.catalogue import unit_factor
 from streams_helpers import LONG
 
 KPA_TO_MMHG = unit_factor("etco2", "kPa")
@@ -28,12 +28,12 @@ def test_an_export_with_the_replay_map_reads_as_the_fits_own_format(tmp_path):
     nan = np.nan
     own = VitalSigns(np.arange(4.0), {
         "spo2": np.array([94.0, 95.0, nan, 97.0]),           # 0 = not measured
-        "heart_rate": np.array([88.0, 87.0, 86.0, 85.0]),    # the pulse rate stands in
+        "pulse_rate": np.array([88.0, 87.0, 86.0, 85.0]),    # the oximeter's pulse rate
         "etco2": np.array([5.2, 5.3, 5.4, 5.5]) * KPA_TO_MMHG,
         "respiratory_rate": np.array([18.0, 17.0, 16.0, 15.0]),
         "pao2": np.array([9.1, nan, nan, nan]) * KPA_TO_MMHG,
         "paco2": np.array([6.2, nan, nan, nan]) * KPA_TO_MMHG,
-        "p_pa": np.array([24.0, 25.0, 26.0, 27.0])},
+        "p_pa_mean": np.array([24.0, 25.0, 26.0, 27.0])},
         np.array([0.21, 0.21, 0.40, 0.40]))
     path = tmp_path / "own.csv"
     write_vital_signs(own, path)

@@ -30,6 +30,12 @@ def test_the_default_twin_is_the_coordinator_and_four_blocks_with_checkpoints():
     assert p.files == {}
 
 
+def test_the_viewer_brings_the_observer_whose_alerts_it_shows():
+    assert [n.name for n in plan().nodes] == ["clock", "sensor", "controller", "actuator",
+                                              "process"]
+    assert [n.name for n in plan(viz=True).nodes][-2:] == ["observer", "viz"]
+
+
 def test_no_restarts_means_no_checkpoints():
     assert all("checkpoint_dir" not in n.params for n in plan("--max-restarts", "0").nodes)
 

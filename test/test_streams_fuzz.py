@@ -16,7 +16,8 @@ from streams_helpers import write_bag
 from copd_twin.streams.observer import HELD, MEASURED, Observer
 from copd_twin.streams.readings import Reading, check_reading
 from copd_twin.streams.sources import StreamError, load_recording
-from copd_twin.streams.spec import DEVICES, SIGNAL_DEVICE, SIGNALS
+from copd_twin.streams.spec import DEVICES, SIGNAL_DEVICE
+from copd_twin.measures.catalogue import SIGNALS
 from copd_twin.streams.validate import REASONS, Validator
 
 FUZZ = settings(max_examples=60, deadline=None, derandomize=False,

@@ -179,6 +179,25 @@ def test_predicted_alerts_and_missing_streams():
     assert first_missing.t == pytest.approx(6.0)     # the first tick (1 s) + 5 s
 
 
+def test_the_twins_own_alerts_come_from_its_predictions():
+    """The viewer's event log shows the observer's alerts: the twin's hypoxaemia under 12 % O2
+    (config/streams.yaml twin_hypoxaemia: predicted SpO2 < 90 %) and, with no breath for
+    apnea_after s, twin_apnea, cleared at the next breath."""
+    from copd_twin.model.scenario import Scenario
+    observer = Observer()
+    loop = ClosedLoop(scenario=Scenario(duration=200.0, fio2=((0.0, 0.12),)))
+    _, alerts, _ = run(observer, [], 150.0, loop=loop, tick=False)
+    hyp = [a for a in alerts if a.name == "twin_hypoxaemia"]
+    assert hyp and hyp[0].state == RAISED and hyp[0].value < 90.0
+    assert not any(a.name == "twin_apnea" for a in alerts)          # it breathes
+    engine = AlertEngine([])
+    assert engine.on_apnea(10.0, 5.0, 15.0) == []
+    raised = engine.on_apnea(30.0, 20.0, 15.0)
+    assert [(a.name, a.state) for a in raised] == [("twin_apnea", RAISED)]
+    assert engine.on_apnea(31.0, 21.0, 15.0) == []                 # once
+    assert [a.state for a in engine.on_apnea(32.0, 0.5, 15.0)] == [CLEARED]
+
+
 def dict_rule(name, signal, limit, **kw):
     from copd_twin.streams.alerts import Rule
     return Rule(name, signal, limit, below=False, **kw)

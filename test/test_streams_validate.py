@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 from copd_twin.streams.readings import Reading, check_reading
-from copd_twin.streams.spec import DEVICES, SIGNAL_DEVICE, SIGNALS, signal_for_name, unit_factor
+from copd_twin.streams.spec import DEVICES, SIGNAL_DEVICE
+from copd_twin.measures.catalogue import SIGNALS, signal_for_name, unit_factor
 from copd_twin.streams.validate import REASONS, Counts, Validator, diagnostic_statuses
 
 
@@ -110,8 +111,8 @@ def test_zero_missing_can_be_overridden():
 
 
 def test_every_signal_has_a_device_or_is_derived_and_aliases_resolve():
-    for name, spec in SIGNALS.items():
-        assert name in SIGNAL_DEVICE or name == "fev1_fvc"
+    for name, spec in SIGNALS.items():     # minute ventilation: the fit's files only
+        assert name in SIGNAL_DEVICE or name in ("fev1_fvc", "minute_ventilation")
         assert spec.lo < spec.hi
         unit_factor(name, spec.unit)
     assert signal_for_name("SpO2") == "spo2" and signal_for_name(" hr ") == "heart_rate"

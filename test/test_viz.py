@@ -14,7 +14,7 @@ from copd_twin.model.loop import ClosedLoop  # noqa: E402
 from copd_twin.model.scenario import spirometry_test  # noqa: E402
 from copd_twin.viz import entities as ent  # noqa: E402
 from copd_twin.viz.blueprint import build_blueprint  # noqa: E402
-from copd_twin.viz.derived import Alerts, BreathDetector, FlowVolume  # noqa: E402
+from copd_twin.viz.derived import BreathDetector, FlowVolume  # noqa: E402
 from copd_twin.viz.logger import TwinLogger, log_loop, log_trace  # noqa: E402
 
 DT, N = 1e-3, 1000
@@ -78,24 +78,6 @@ def test_breath_detector_recovers_rate_and_tidal_volume_across_windows():
     np.testing.assert_allclose([b.minute_ventilation for b in breaths], 7.5, rtol=2e-3)
 
 
-def test_apnea_alert_raises_and_clears():
-    alerts = Alerts()
-    assert alerts.check_apnea(10.0, 5.0) == []
-    raised = alerts.check_apnea(30.0, 20.0)
-    assert raised and raised[0][1] == "WARN" and "apnea" in raised[0][2]
-    assert alerts.check_apnea(31.0, 21.0) == []            # once
-    cleared = alerts.check_apnea(32.0, 0.5)
-    assert cleared and cleared[0][1] == "INFO"
-
-
-def test_threshold_alerts_have_hysteresis():
-    a = Alerts()
-    assert a.check(1.0, "process", {"SaO2": 95.0}) == []
-    assert a.check(2.0, "process", {"SaO2": 89.0})[0][1] == "WARN"
-    assert a.check(3.0, "process", {"SaO2": 91.0}) == []     # below the 92 % clearing level
-    assert a.check(4.0, "process", {"SaO2": 93.0})[0][1] == "INFO"
-
-
 @pytest.fixture(scope="module")
 def spirometry_trace():
     return ClosedLoop(scenario=spirometry_test()).run()
@@ -147,9 +129,9 @@ def test_streamed_spirometry_results_match_the_analysis(spirometry_trace):
     assert forced > 0
     texts = [e[2] for e in events]
     assert any("deep inspiration -> forced expiration" in x for x in texts)
-    assert fv.tlc == pytest.approx(ref["tlc_l"], abs=1e-9)
-    assert fv.fev1 == pytest.approx(ref["fev1_l"], abs=1e-9)
-    assert fv.pefr == pytest.approx(ref["pefr_l_s"], abs=1e-9)
+    assert fv.manoeuvre.tlc == pytest.approx(ref["tlc_l"], abs=1e-9)
+    assert fv.manoeuvre.fev1 == pytest.approx(ref["fev1_l"], abs=1e-9)
+    assert fv.manoeuvre.pefr == pytest.approx(ref["pefr_l_s"], abs=1e-9)
     result = [x for x in texts if x.startswith("spirometry result")]
     assert len(result) == 1
     assert f"FVC {ref['fvc_l']:.2f} L" in result[0]

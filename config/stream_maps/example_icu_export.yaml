@@ -3,7 +3,7 @@
 # for a file like
 #   Time,SpO2 (%),Pulse,etCO2 (kPa),awRR,FiO2 (%),PaO2 (kPa),PaCO2 (kPa),HCO3,pH,mPAP,Comment
 #   2024-03-01T08:00:00,94,88,5.9,18,28,9.1,6.2,29,7.36,24,start
-# Signals, canonical units and accepted declared units: copd_twin/streams/spec.py.
+# Signals, canonical units and accepted declared units: copd_twin/measures/catalogue.py.
 time:
   column: Time
   unit: datetime            # ISO 8601; s | ms | min | h for a numeric time column

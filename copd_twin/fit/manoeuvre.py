@@ -23,7 +23,7 @@ import functools
 
 import numpy as np
 
-from ..measures.breaths import onsets
+from ..measures.spirometry import manoeuvre_metrics
 from ..model.actuator import BOOST, FORCED
 from ..model.loop import ClosedLoop
 from ..model.params import Params
@@ -146,17 +146,10 @@ class ManoeuvreModel:
         n_tail = int(round(self.tail / dt))
         end = min(i_f + n_tail + 1, v.size)
         t = np.arange(end - i_f) * dt
-        expired = v[i_f] - v[i_f:end]
-        flow = -q[i_f:end]
-        tlc = float(np.max(v[i_b:i_f + 1]))
-        rv = float(v[end - 1])
-        n1 = int(round(1.0 / dt))
-        fev1 = float(expired[min(n1, expired.size - 1)])
-        quiet = q[:i_b]
-        starts = onsets(quiet)
-        frc = float(np.mean(v[starts])) if starts.size else float(v[i_b])
+        m = manoeuvre_metrics(ph[:end], v[:end], q[:end], dt)
         start = max(i_b - int(round(1.0 / dt)), 0)
-        return Manoeuvre(t, expired, flow, tlc, rv, frc, fev1, tlc - rv,
+        return Manoeuvre(t, v[i_f] - v[i_f:end], -q[i_f:end], m["tlc_l"], m["rv_l"], m["frc_l"],
+                         m["fev1_l"], m["fvc_l"],
                          v[start:end].copy(), (np.arange(start, end) - i_f) * dt)
 
 

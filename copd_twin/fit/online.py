@@ -1,7 +1,7 @@
 """The online estimator: refit the resting parameters as measurements arrive (ROS-free).
 
-Samples come in one by one (signal names of :mod:`copd_twin.streams.spec`: spo2, etco2,
-respiratory_rate, heart_rate / pulse_rate, p_pa_mean, pao2, paco2, fio2) and are averaged into
+Samples come in one by one (signal names of :mod:`copd_twin.measures.catalogue`: spo2, etco2,
+respiratory_rate, heart_rate, pulse_rate, p_pa_mean, pao2, paco2, fio2) and are averaged into
 1 s bins. Every ``every_s`` seconds of the data clock, :meth:`OnlineEstimator.update` fits
 :func:`copd_twin.fit.resting.fit_resting` to the last ``horizon_s`` seconds, warm-started from
 the previous estimate and from the model's steady state at it (the anchor), so an update costs
@@ -22,15 +22,12 @@ import time
 
 import numpy as np
 
+from ..measures.vitals import SIGNALS as VITAL_SIGNS
 from ..model.params import Params
 from ..model.scenario import FIO2_RANGE
 from .patient_data import VitalSigns
 from .resting import fit_resting
 
-# stream signal -> the fit's vital-sign name
-STREAM_SIGNALS = {"spo2": "spo2", "etco2": "etco2", "respiratory_rate": "respiratory_rate",
-                  "heart_rate": "heart_rate", "pulse_rate": "pulse_rate", "p_pa_mean": "p_pa",
-                  "p_pa": "p_pa", "pao2": "pao2", "paco2": "paco2"}
 ONLINE_NAMES = ("circulation.R_pa", "heart_rate.H_c")
 
 
@@ -112,10 +109,9 @@ class OnlineEstimator:
         if signal == "fio2":
             self.set_fio2(t, value)
             return True
-        name = STREAM_SIGNALS.get(signal)
-        if name is None or not math.isfinite(value) or not math.isfinite(t):
+        if signal not in VITAL_SIGNS or not math.isfinite(value) or not math.isfinite(t):
             return False
-        b = self.bins.setdefault(name, {}).setdefault(int(math.floor(t)), [0.0, 0])
+        b = self.bins.setdefault(signal, {}).setdefault(int(math.floor(t)), [0.0, 0])
         b[0] += value
         b[1] += 1
         if self.t_first is None:
@@ -151,9 +147,6 @@ class OnlineEstimator:
                     x[i] = b[0] / b[1]
             if np.mean(np.isfinite(x)) >= self.min_coverage:
                 signals[name] = x
-        if "pulse_rate" in signals:
-            pr = signals.pop("pulse_rate")
-            signals.setdefault("heart_rate", pr)
         if not signals:
             return None
         t = idx + 1.0

@@ -26,7 +26,7 @@ visible to the fit, and the report says so.
 Vital signs (``copd-twin fit resting FILE``): ``time_s`` plus any of the columns in
 :data:`VITAL_COLUMNS` (a bare signal name such as ``spo2`` is accepted too), e.g.::
 
-    time_s,spo2_percent,etco2_mmhg,respiratory_rate_per_min,heart_rate_bpm,p_pa_mmhg,fio2
+    time_s,spo2_percent,etco2_mmhg,respiratory_rate_per_min,heart_rate_bpm,p_pa_mean_mmhg,fio2
     0,96,38.5,11.9,64,19.2,0.21
 
 ``fio2`` (inspired O2 fraction) defaults to 0.21 throughout; a change in it (a hypoxic
@@ -48,29 +48,36 @@ from pathlib import Path
 
 import numpy as np
 
+from ..measures.catalogue import signal_for_name
+from ..measures.spirometry import fvc_of_flow_volume, recorded_metrics, value_at
+from ..measures.vitals import SIGNALS as VITAL_SIGNS
 from ..model.scenario import FIO2_RANGE
 
-# name in the file -> (canonical signal, unit)
+# the fit's own vital-sign columns: name in the file -> signal of the catalogue, whose canonical
+# unit the column holds (the name spells it); p_pa_mmhg is the older name of the mean pressure
 VITAL_COLUMNS = {
-    "spo2_percent": ("spo2", "%"),
-    "etco2_mmhg": ("etco2", "mmHg"),
-    "respiratory_rate_per_min": ("respiratory_rate", "1/min"),
-    "heart_rate_bpm": ("heart_rate", "1/min"),
-    "p_pa_mmhg": ("p_pa", "mmHg"),
-    "pao2_mmhg": ("pao2", "mmHg"),
-    "paco2_mmhg": ("paco2", "mmHg"),
-    "minute_ventilation_l_min": ("minute_ventilation", "L/min"),
+    "spo2_percent": "spo2",
+    "etco2_mmhg": "etco2",
+    "respiratory_rate_per_min": "respiratory_rate",
+    "heart_rate_bpm": "heart_rate",
+    "pulse_rate_bpm": "pulse_rate",
+    "p_pa_mean_mmhg": "p_pa_mean",
+    "p_pa_mmhg": "p_pa_mean",
+    "pao2_mmhg": "pao2",
+    "paco2_mmhg": "paco2",
+    "minute_ventilation_l_min": "minute_ventilation",
 }
-ALIASES = {"spo2": "spo2", "etco2": "etco2", "respiratory_rate": "respiratory_rate",
-           "rr": "respiratory_rate", "heart_rate": "heart_rate", "hr": "heart_rate",
-           "pulse_rate": "heart_rate", "p_pa": "p_pa", "mpap": "p_pa", "p_pa_mean": "p_pa",
-           "pulmonary_artery_pressure": "p_pa", "pao2": "pao2", "paco2": "paco2",
-           "minute_ventilation": "minute_ventilation"}
-SIGNAL_UNITS = {sig: unit for sig, unit in VITAL_COLUMNS.values()}
-CANONICAL_COLUMN = {sig: col for col, (sig, _) in VITAL_COLUMNS.items()}
+CANONICAL_COLUMN = {sig: col for col, sig in reversed(VITAL_COLUMNS.items())}   # the first
+
+
+def vital_column_signal(name: str) -> str | None:
+    """The vital sign (of :data:`copd_twin.measures.vitals.SIGNALS`) a column holds: one of
+    :data:`VITAL_COLUMNS`, or a signal's name or alias (:mod:`copd_twin.measures.catalogue`)."""
+    sig = VITAL_COLUMNS.get(name) or signal_for_name(name)
+    return sig if sig in VITAL_SIGNS else None
+
 
 SPIRO_META = ("tlc_l", "rv_l", "frc_l", "predicted_fev1_l")
-PLATEAU_ROWS = 25      # flow-volume rows averaged for the FVC (the end-of-test plateau)
 
 
 class DataError(ValueError):
@@ -180,16 +187,13 @@ class SpirometryData:
             return self.t[sel], self.expired[sel]
         if self.kind == "lung-volume":
             sel = self.t >= 0.0
-            v0 = _value_at(self.t, self.lung_volume, 0.0)
+            v0 = value_at(self.t, self.lung_volume, 0.0)
             return self.t[sel], v0 - self.lung_volume[sel]
         return None
 
     def fvc_plateau(self) -> float:
-        """FVC of a flow-volume file: mean volume of its last PLATEAU_ROWS rows (the file ends on
-        the end-of-test plateau, rows in time order), or the largest volume if it is short."""
-        if self.volume.size >= 2 * PLATEAU_ROWS:
-            return float(np.mean(self.volume[-PLATEAU_ROWS:]))
-        return float(np.max(self.volume))
+        """FVC of a flow-volume file (:func:`~copd_twin.measures.spirometry.fvc_of_flow_volume`)."""
+        return fvc_of_flow_volume(self.volume)
 
     @property
     def has_absolute_volumes(self) -> bool:
@@ -197,60 +201,21 @@ class SpirometryData:
                                                                          self.frc))
 
     def metrics(self) -> dict:
-        """FVC, FEV1, FEV1/FVC (and PEFR, TLC, RV, FRC when measured) of the recording."""
-        out = {}
+        """FVC, FEV1, FEV1/FVC (and PEFR, TLC, RV, FRC when measured) of the recording, as
+        :func:`copd_twin.measures.spirometry.recorded_metrics` estimates them."""
         exp = self.expiration()
         if exp is not None:
-            t, e = exp
-            fvc = _plateau(t, e)
-            fev1 = _value_at(t, e, 1.0)
-            out.update(fvc_l=fvc, fev1_l=fev1)
+            out = recorded_metrics(t=exp[0], expired=exp[1])
             if self.kind == "lung-volume":
-                out.setdefault("tlc_l", _value_at(self.t, self.lung_volume, 0.0))
-                out.setdefault("rv_l", _value_at(self.t, self.lung_volume, self.t[-1],
-                                                 half=0.25))
+                out["tlc_l"] = value_at(self.t, self.lung_volume, 0.0)
+                out["rv_l"] = value_at(self.t, self.lung_volume, self.t[-1], half=0.25)
         else:
-            fvc = self.fvc_plateau()
-            out.update(fvc_l=fvc, pefr_l_s=float(np.max(self.flow)))
-            fev1 = fev1_from_flow_volume(self.volume, self.flow)
-            if fev1 is not None:
-                out["fev1_l"] = fev1
-        if "fev1_l" in out and out["fvc_l"] > 0:
-            out["fev1_fvc"] = out["fev1_l"] / out["fvc_l"]
+            out = recorded_metrics(volume=self.volume, flow=self.flow)
         for name in ("tlc", "rv", "frc"):
             v = getattr(self, name)
             if v is not None:
                 out[f"{name}_l"] = v
         return out
-
-
-def _value_at(t, v, at, half=0.05) -> float:
-    """Mean of v over |t - at| <= half (noise averaged), or the interpolated value."""
-    sel = np.abs(t - at) <= half + 1e-9
-    if np.sum(sel) >= 3:
-        return float(np.mean(v[sel]))
-    return float(np.interp(at, t, v))
-
-
-def _plateau(t, e) -> float:
-    """FVC: mean exhaled volume over the last 0.5 s (the end-of-test plateau)."""
-    sel = t >= t[-1] - 0.5
-    return float(np.mean(e[sel])) if np.sum(sel) >= 3 else float(np.max(e))
-
-
-def fev1_from_flow_volume(volume, flow) -> float | None:
-    """FEV1 from a flow-volume curve: the volume at which t(V) = integral dV / flow reaches 1 s
-    (rows sorted by volume; flows floored at 0.05 L/s)."""
-    order = np.argsort(volume, kind="stable")
-    v = np.asarray(volume, dtype=float)[order]
-    f = np.maximum(np.asarray(flow, dtype=float)[order], 0.05)
-    if v.size < 3:
-        return None
-    dt = np.diff(v) / (0.5 * (f[1:] + f[:-1]))
-    t = np.concatenate([[0.0], np.cumsum(dt)])
-    if t[-1] < 1.0:
-        return None
-    return float(np.interp(1.0, t, v))
 
 
 def read_spirometry(path) -> SpirometryData:
@@ -340,18 +305,11 @@ class VitalSigns:
                           self.fio2[sel], self.source)
 
 
-# measured signal (copd_twin.streams.spec) -> the fit's vital sign
-FROM_STREAM = {"spo2": "spo2", "etco2": "etco2", "respiratory_rate": "respiratory_rate",
-               "heart_rate": "heart_rate", "p_pa_mean": "p_pa", "pao2": "pao2",
-               "paco2": "paco2"}
-
-
 def vital_signs_from_recording(rec) -> VitalSigns:
     """The vital signs of a recording read and validated by
     :func:`copd_twin.streams.sources.load_recording`: every accepted scalar sample at its time,
     on the union of the sample times (NaN where a signal has none), the inspired O2 held from
-    each setting on (0.21 before the first). A pulse rate stands in for the heart rate where a
-    recording has no heart rate of its own."""
+    each setting on (0.21 before the first)."""
     samples, fio2 = {}, []
     for r in rec.readings:
         for signal, t, v, _ in r.samples():
@@ -359,14 +317,11 @@ def vital_signs_from_recording(rec) -> VitalSigns:
                 continue
             if signal == "fio2":
                 fio2.append((t, v))
-            elif signal in FROM_STREAM or signal == "pulse_rate":
-                samples.setdefault(FROM_STREAM.get(signal, signal), {})[t] = v
-    pulse = samples.pop("pulse_rate", None)
-    if pulse is not None and "heart_rate" not in samples:
-        samples["heart_rate"] = pulse
+            elif signal in VITAL_SIGNS:
+                samples.setdefault(signal, {})[t] = v
     if not samples:
         raise DataError(f"{rec.path}: no vital sign accepted (known: "
-                        f"{', '.join(sorted(FROM_STREAM))}, pulse_rate)")
+                        f"{', '.join(VITAL_SIGNS)})")
     t = np.array(sorted({ti for d in samples.values() for ti in d}))
     signals = {name: np.array([d.get(ti, np.nan) for ti in t]) for name, d in samples.items()}
     f = np.full(t.size, 0.21)
@@ -387,7 +342,7 @@ def _own_format(path) -> bool:
         names, _, _ = _read_csv(path)
     except DataError:
         return False
-    return names[:1] == ["time_s"] and any(n in VITAL_COLUMNS or n in ALIASES for n in names)
+    return names[:1] == ["time_s"] and any(vital_column_signal(n) for n in names)
 
 
 def read_vital_signs(path, mapping=None) -> VitalSigns:
@@ -405,7 +360,7 @@ def read_vital_signs(path, mapping=None) -> VitalSigns:
     col = {n: i for i, n in enumerate(names)}
     signals = {}
     for name, i in col.items():
-        sig = VITAL_COLUMNS[name][0] if name in VITAL_COLUMNS else ALIASES.get(name)
+        sig = vital_column_signal(name)
         if sig is None:
             continue
         if sig in signals:

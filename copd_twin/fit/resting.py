@@ -36,12 +36,14 @@ import time
 
 import numpy as np
 
+from ..measures.catalogue import SIGNALS
+from ..measures.vitals import observe
 from ..model.loop import ClosedLoop
 from ..model.params import Params
 from ..model.scenario import Scenario
-from .patient_data import SIGNAL_UNITS, VitalSigns
 from .estimation import IDENT_PRIOR_RATIO, FitResult, Problem, fit, summarize
-from .vitals import observe, record
+from .patient_data import VitalSigns
+from .vitals import joined, record
 
 # name, unit, lower, upper, scale, prior sd (prior mean = the base parameter value)
 PARAMETERS = (
@@ -52,7 +54,7 @@ PARAMETERS = (
 )
 NAMES = tuple(p[0] for p in PARAMETERS)
 SE_FLOOR = {"spo2": 0.1, "etco2": 0.1, "respiratory_rate": 0.05, "heart_rate": 0.1,
-            "p_pa": 0.1, "pao2": 0.3, "paco2": 0.1, "minute_ventilation": 0.02}
+            "pulse_rate": 0.1, "p_pa_mean": 0.1, "pao2": 0.3, "paco2": 0.1, "minute_ventilation": 0.02}
 REL_STEP = 0.05         # finite-difference step, fraction of each parameter's scale
 
 
@@ -114,7 +116,7 @@ def windows(data: VitalSigns, bin_s: float = 60.0, skip_s: float = 0.0,
         sd, rho = noise[sig]
         n_eff = max(n * (1 - rho) / (1 + rho), 1.0)
         se = max(sd / np.sqrt(n_eff) if np.isfinite(sd) else np.inf, SE_FLOOR.get(sig, 0.0))
-        out.append(Window(sig, SIGNAL_UNITS.get(sig, ""), a, b, float(np.mean(x[sel])), float(se),
+        out.append(Window(sig, SIGNALS[sig].unit, a, b, float(np.mean(x[sel])), float(se),
                           steady, ra, rb))
 
     for sig in data.signals:
@@ -192,16 +194,16 @@ class RestingModel:
         t_change = t_anchor + self.settle_s + self.steady_s
         loop = self._transplant(params, self._scenario(t_change if self.schedule else None))
         loop.run(self.settle_s, record=False)
-        tr = record(loop, self.steady_s)
-        _, obs = observe(tr, 1.0, self.signals)
-        steady = {s: float(np.nanmean(v)) for s, v in obs.items()}
+        traces = [record(loop, self.steady_s)]
         self.sim_seconds += self.settle_s + self.steady_s
-        replay = None
         if self.schedule:
-            tr = record(loop, self.replay_s)
-            t, obs = observe(tr, 1.0, self.signals)
-            replay = (t - t_change, obs)
+            traces.append(record(loop, self.replay_s))
             self.sim_seconds += self.replay_s
+        t, obs = observe(joined(traces), 1.0, self.signals)
+        at_rest = t < t_change
+        steady = {s: float(np.nanmean(v[at_rest])) for s, v in obs.items()}
+        replay = (t[~at_rest] - t_change, {s: v[~at_rest] for s, v in obs.items()}) \
+            if self.schedule else None
         return steady, replay
 
 
@@ -269,13 +271,14 @@ def initial_guess(rp: RestingProblem, prior: np.ndarray) -> np.ndarray:
     steady, _ = rp.model.run(theta)
     meas = {w.signal: w.mean for w in rp.windows if w.steady}
     names = list(rp.names)
-    if "heart_rate.H_c" in names and "heart_rate" in meas:
+    rate = next((s for s in ("heart_rate", "pulse_rate") if s in meas), None)
+    if "heart_rate.H_c" in names and rate:
         k = names.index("heart_rate.H_c")
-        theta[k] *= steady["heart_rate"] / meas["heart_rate"]
-    if "circulation.R_pa" in names and "p_pa" in meas:
+        theta[k] *= steady[rate] / meas[rate]
+    if "circulation.R_pa" in names and "p_pa_mean" in meas:
         k = names.index("circulation.R_pa")
         q_pa = 69.0              # ml/s, resting pulmonary flow (the paper's 69 ml/s)
-        theta[k] += (meas["p_pa"] - steady["p_pa"]) / q_pa
+        theta[k] += (meas["p_pa_mean"] - steady["p_pa_mean"]) / q_pa
     return rp.problem.clip(theta)
 
 

@@ -25,15 +25,17 @@ import dataclasses
 import numpy as np
 
 from ..measures.spirometry import spirometry
+from ..measures.vitals import observe
 from ..model.loop import ClosedLoop, simulate
 from ..model.params import Params
 from ..model.scenario import Scenario, spirometry_test
 from .patient_data import SpirometryData, VitalSigns
-from .vitals import observe, record
+from .vitals import joined, record
 
+LEAD_S = 30.0        # s of the warm-up recorded before a synthetic recording starts
 SPIRO_NOISE = {"volume": 0.02, "flow": 0.10, "static": 0.03}
 VITAL_NOISE = {"spo2": 1.0, "etco2": 1.5, "respiratory_rate": 1.0, "heart_rate": 2.0,
-               "p_pa": 1.5, "pao2": 3.0, "paco2": 1.5, "minute_ventilation": 0.3}
+               "pulse_rate": 2.0, "p_pa_mean": 1.5, "pao2": 3.0, "paco2": 1.5, "minute_ventilation": 0.3}
 
 
 def spirometry_recording(params: Params, kind: str = "volume-time", rate: float = 100.0,
@@ -78,7 +80,7 @@ class PatientPhase:
 
 
 def vital_signs_recording(phases, duration: float, warmup: float = 600.0, rate: float = 1.0,
-                          signals=("spo2", "etco2", "respiratory_rate", "heart_rate", "p_pa"),
+                          signals=("spo2", "etco2", "respiratory_rate", "heart_rate", "p_pa_mean"),
                           noise: dict | None = None, seed: int = 0) -> VitalSigns:
     """Vital signs of a synthetic patient; the patient may change (a new phase) mid-session.
 
@@ -92,8 +94,9 @@ def vital_signs_recording(phases, duration: float, warmup: float = 600.0, rate: 
     first = phases[0]
     loop = ClosedLoop(first.params, Scenario(duration=warmup + duration,
                                              fio2=((0.0, first.fio2),)))
-    loop.run(warmup, record=False)
-    t_all, obs_all, fio2_all = [], {s: [] for s in signals}, []
+    lead = min(LEAD_S, warmup)            # recorded so that the first breaths are known
+    loop.run(warmup - lead, record=False)
+    traces, fio2_all = [record(loop, lead)] if lead > 0 else [], []
     bounds = [p.t_start for p in phases[1:]] + [duration]
     for phase, t_end in zip(phases, bounds):
         if phase is not first:
@@ -101,21 +104,18 @@ def vital_signs_recording(phases, duration: float, warmup: float = 600.0, rate: 
         span = t_end - phase.t_start
         if span <= 0:
             continue
-        trace = record(loop, span)
-        t, obs = observe(trace, rate, signals)
-        t_all.append(t - warmup)
-        for s in signals:
-            obs_all[s].append(obs[s])
-        fio2_all.append(np.full(t.size, phase.fio2))
-    t = np.concatenate(t_all)
+        traces.append(record(loop, span))
+        fio2_all.append(np.full(int(round(span * rate)), phase.fio2))
+    t, obs = observe(joined(traces), rate, signals)
+    keep = t >= warmup
     out = {}
     for s in signals:
-        x = np.concatenate(obs_all[s])
+        x = obs[s][keep]
         x = x + rng.normal(0.0, noise[s], x.size)
         if s == "spo2":
             x = np.clip(np.round(x), 0, 100)
         out[s] = x
-    return VitalSigns(t, out, np.concatenate(fio2_all), "synthetic")
+    return VitalSigns(t[keep] - warmup, out, np.concatenate(fio2_all), "synthetic")
 
 
 def _continue(loop: ClosedLoop, phase: PatientPhase, total: float) -> ClosedLoop:

@@ -23,17 +23,18 @@ import math
 import numpy as np
 from copd_twin_msgs.msg import ArterialBloodGas, BloodGases, InspiredOxygen
 
+from ..measures.catalogue import with_overrides
 from ..model.config import ConfigError
-from . import stream_codec as codec
 from ..streams.alerts import load_config
 from ..streams.drive import GAS_FIELDS, GasOverride
 from ..streams.readings import check_reading
-from ..streams.spec import DEVICES, with_overrides
+from ..streams.spec import DEVICES
 from ..streams.topics import DRIVE_FIO2_TOPIC, DRIVEN_GASES_TOPIC
 from ..streams.validate import Validator
-from .window_codec import to_array
-from .protocol import QOS_LOOP, TwinNode, guarded, run_node
+from . import stream_codec as codec
 from .parameters import declare_string
+from .protocol import QOS_LOOP, TwinNode, guarded, run_node
+from .window_codec import to_array
 
 
 class DriveNode(TwinNode):

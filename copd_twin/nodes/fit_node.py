@@ -40,7 +40,7 @@ import json
 import math
 
 import numpy as np
-
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import ParameterType
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
@@ -48,17 +48,16 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.parameter_client import AsyncParameterClient
 
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-
 from ..fit.online import ONLINE_NAMES, OnlineEstimator, Update
 from ..fit.resting import NAMES as RESTING_NAMES
 from ..fit.spirometry import fit_spirometry
 from ..fit.streamed import ManoeuvreAssembler
+from ..measures.catalogue import SIGNALS, plausible
 from ..model.config import ConfigError, load_params
+from ..streams.spec import DEVICES
 from . import stream_codec as codec
-from ..streams.spec import DEVICES, SIGNALS
-from .protocol import BLOCK_NAMES, block_classes, run_node
 from .parameters import declare, declare_double, declare_string, param_groups
+from .protocol import BLOCK_NAMES, block_classes, run_node
 
 ESTIMATES_TOPIC = "fit/estimates"
 DEVICES_USED = ("pulse_oximetry", "capnography", "heart_rate", "pulmonary_artery_pressure",
@@ -72,18 +71,6 @@ def push_targets(name: str, targets) -> list:
     group = name.split(".", 1)[0]
     classes = block_classes()
     return [t for t in targets if t in classes and group in param_groups(classes[t])]
-
-
-def plausible(signal: str, value):
-    """Whether the sample (or each of an array's) passes the stream spec's range (zero =
-    missing where the spec says so)."""
-    spec = SIGNALS.get(signal)
-    v = np.asarray(value, dtype=float)
-    if spec is None:
-        return np.zeros(v.shape, dtype=bool)
-    with np.errstate(invalid="ignore"):
-        ok = np.isfinite(v) & (v >= spec.lo) & (v <= spec.hi)
-    return ok & (v != 0.0) if spec.zero_missing else ok
 
 
 class FitNode(Node):

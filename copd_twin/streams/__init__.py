@@ -2,8 +2,8 @@
 
 ROS-free modules (unit-testable without DDS):
 
-- :mod:`.spec`      the measured signals: canonical unit, plausible range, unit conversions and
-                    heuristics; the devices (message types and topics) that carry them
+- :mod:`.spec`      the devices (message types and topics) that carry the measured signals
+                    (the signals themselves: :mod:`copd_twin.measures.catalogue`)
 - :mod:`.readings`  one measurement (signal, time, value or waveform, source) and the running
                     derivations of a stream (e.g. mean P_pa of a catheter waveform)
 - :mod:`.topics`    the topic names of the measurements, observations, alerts and drive

@@ -15,8 +15,8 @@ import dataclasses
 import math
 from pathlib import Path
 
+from ..measures.catalogue import SIGNALS
 from ..model.config import ConfigError, _read_yaml, config_dir
-from .spec import SIGNALS
 
 CLEARED, RAISED, ACTIVE = 0, 1, 2          # Alert.msg states
 SEVERITY = {"warn": 1, "error": 2}         # diagnostic_msgs levels
@@ -108,6 +108,10 @@ def load_config(path: str | Path | None = None) -> dict:
     for key in ("p_pa_mean_window", "horizon", "diagnostics_period"):
         if key in observer and not _positive(observer[key]):
             raise ConfigError(f"{where}: observer.{key} must be a positive number")
+    apnea = observer.get("apnea_after", 15.0)
+    if not (apnea == 0 or _positive(apnea)):
+        raise ConfigError(f"{where}: observer.apnea_after must be a number of seconds >= 0, "
+                          f"got {apnea!r}")
     for key in ("publish_predictions", "predict_spirometry"):
         if not isinstance(observer.get(key, True), bool):
             raise ConfigError(f"{where}: observer.{key} must be true or false")
@@ -194,6 +198,18 @@ class AlertEngine:
             else:
                 self._since.pop(r.name, None)
         return out
+
+    def on_apnea(self, t: float, seconds: float, limit: float) -> list:
+        """The twin has had no breath onset for ``seconds`` at time t: alert ``twin_apnea``
+        beyond ``limit`` s, clear it at the next breath."""
+        name = "twin_apnea"
+        if name not in self.active and seconds > limit:
+            return [self._set(name, "respiratory_rate", RAISED, SEVERITY["warn"], t, seconds,
+                              limit, "s", f"apnea: the twin has not breathed for {seconds:.0f} s")]
+        if name in self.active and seconds < limit:
+            return [self._set(name, "respiratory_rate", CLEARED, SEVERITY["warn"], t, seconds,
+                              limit, "s", "apnea cleared: the twin breathes again")]
+        return []
 
     def on_valid(self, signal: str, t: float) -> list:
         """A valid sample of ``signal`` arrived: clears its stale / missing alerts."""

@@ -24,11 +24,12 @@ import time
 
 import numpy as np
 
+from ..measures.catalogue import SIGNALS, WAVEFORM_MEANS, with_overrides
 from ..model.params import Blood
 from .alerts import AlertEngine, load_config
 from .predict import PREDICTABLE, TwinPredictor
 from .readings import Reading, RunningMean, check_reading
-from .spec import DEVICES, SIGNALS, WAVEFORM_MEANS, with_overrides
+from .spec import DEVICES
 from .validate import Validator
 
 MEASURED, HELD, PREDICTION = 0, 1, 2      # Observation.msg status
@@ -67,6 +68,7 @@ class Observer:
         self.alerts = AlertEngine(self.config.get("rules", []), self.config.get("streams"))
         self.publish_predictions = bool(obs.get("publish_predictions", True))
         self.max_wait = float(obs.get("max_wait", 0.0))
+        self.apnea_after = float(obs.get("apnea_after", 15.0))
         self.last_valid = {}          # signal -> time of its last valid sample
         self.pending = []             # (signal, t, value, source, wall time of arrival)
 
@@ -76,9 +78,14 @@ class Observer:
         if not self.predictor.add_window(block, t0, dt, names, data):
             return [], []
         obs, alerts = self._resolve(), []
-        if block != "process" or not self.publish_predictions:
+        if block != "process":
             return obs, alerts
         t = self.predictor.latest
+        if self.apnea_after > 0:
+            alerts += self.alerts.on_apnea(t, self.predictor.breaths.seconds_since_onset(t),
+                                           self.apnea_after)
+        if not self.publish_predictions:
+            return obs, alerts
         for signal in PREDICTABLE:
             v, tp = self.predictor.predict(signal, t)
             if not math.isfinite(v):

@@ -1,25 +1,20 @@
 """The twin's prediction of each measured signal, from the blocks' monitor windows.
 
 The observer keeps the last ``horizon`` seconds of a few monitor series at full rate (and a mean
-per window for older times) and answers ``predict(signal, t)``:
+per window for older times) and answers ``predict(signal, t)``. The vital signs (spo2,
+heart_rate, pulse_rate, pao2, paco2, p_pa_mean, etco2, respiratory_rate, minute_ventilation) are
+those of :mod:`copd_twin.measures.vitals`, in its streaming form: the fit's model side computes
+the same values. The other signals:
 
 =================  ==========================================================================
 signal             prediction at time t
 =================  ==========================================================================
-spo2               100 f~(p_O2,Sa(t)): the MWC saturation curve (gas_laws.mwc_saturation) of
-                   the arterial pO2 (an oximeter reads the arterial saturation)
-pulse_rate,        the heart rate H(t) of the actuator
-heart_rate
-etco2              alveolar pCO2 at the end of the last expiration before t (the sample before
-                   the airflow turns inspiratory)
-respiratory_rate   60 / mean interval of the last (up to 4) breath onsets before t
 co2                the capnogram: alveolar pCO2 while the airflow is expiratory, else 0
 flow, volume       airflow; alveolar volume above its level at the last breath onset
-pao2, paco2        p_O2,Sa, p_CO2,Sa (arterial, after the transport delay)
 hco3               the arterial bicarbonate of blood_gases, in mmol/L
 ph                 -log10 of the [H+] that puts that bicarbonate in equilibrium with p_CO2,Sa
                    (the model's own chemistry, gas_laws.hco3_equilibrium solved for h)
-p_pa, p_pa_mean    P_pa(t); its mean over the ``p_pa_mean_window`` seconds before t
+p_pa               the waveform P_pa(t)
 fio2               the inspired O2 fraction the process used
 fev1, fvc,         the twin's own forced manoeuvre with its parameters (``spirometry``, from
 fev1_fvc           :func:`~copd_twin.measures.simulated_spirometry`): a property of the
@@ -38,24 +33,23 @@ import math
 
 import numpy as np
 
-from ..measures.breaths import onsets
-from ..model.gas_laws import mwc_saturation
+from ..measures.vitals import BREATH_SIGNALS, P_PA_MEAN_S, POINT, BreathLog, window_mean
 from ..model.params import Blood
 
 # block -> monitor series the predictions need (names of copd_twin.model.<block>.MONITORS)
 SERIES = {
-    "process": ("p_O2_Sa", "p_CO2_Sa", "p_CO2_al", "airflow", "V_A", "P_pa", "f_O2_m"),
+    "process": ("p_O2_Sa", "p_CO2_Sa", "p_CO2_al", "airflow", "V_A", "P_pa", "f_O2_m", "SaO2"),
     "actuator": ("heart_rate",),
     "blood_gases": ("hco3_sa",),
 }
 PREDICTABLE = ("spo2", "pulse_rate", "heart_rate", "etco2", "respiratory_rate", "co2", "flow",
-               "volume", "pao2", "paco2", "hco3", "ph", "p_pa", "p_pa_mean", "fio2")
+               "volume", "pao2", "paco2", "hco3", "ph", "p_pa", "p_pa_mean", "fio2",
+               "minute_ventilation")
 # the blocks whose windows a prediction comes from (default: the process)
 SOURCE = {"pulse_rate": ("actuator",), "heart_rate": ("actuator",), "hco3": ("blood_gases",),
           "ph": ("blood_gases", "process")}
 # signal -> key of measures.spirometry.spirometry: predicted at any time, from the model's manoeuvre
 SPIROMETRY = {"fev1": "fev1_l", "fvc": "fvc_l", "fev1_fvc": "fev1_fvc"}
-RR_BREATHS = 4           # breath intervals averaged for the respiratory rate
 MAX_BREATHS = 64         # breath onsets remembered
 
 
@@ -113,32 +107,32 @@ class _Windows:
         a, b, means = self.old[w]
         return float(means[j]), 0.5 * (a + b)
 
-    def mean(self, name: str, t_from: float, t_to: float) -> float:
-        """Mean of ``name`` over the full-rate samples in [t_from, t_to]."""
+    def mean(self, name: str, t: float, span: float) -> float:
+        """:func:`~copd_twin.measures.vitals.window_mean` of ``name`` over the full-rate samples
+        of the ``span`` seconds up to t."""
         j = self.names.index(name)
-        parts = []
+        times, values = [], []
         for a, d, x in zip(self.t0, self.dt, self.data):
-            if a + d * x.shape[1] < t_from or a > t_to:
+            if a + d * x.shape[1] < t - span - d or a > t + d:
                 continue
-            times = a + np.arange(x.shape[1]) * d
-            sel = (times >= t_from) & (times <= t_to)
-            if np.any(sel):
-                parts.append(x[j, sel])
-        return float(np.mean(np.concatenate(parts))) if parts else math.nan
+            times.append(a + np.arange(x.shape[1]) * d)
+            values.append(x[j])
+        if not times:
+            return math.nan
+        return window_mean(np.concatenate(times), np.concatenate(values), t, span)
 
 
 class TwinPredictor:
     """Predictions of the measured signals from the twin's monitor windows."""
 
     def __init__(self, blood: Blood | None = None, horizon: float = 60.0,
-                 p_pa_mean_window: float = 5.0, spirometry: dict | None = None):
+                 p_pa_mean_window: float = P_PA_MEAN_S, spirometry: dict | None = None):
         self.blood = blood or Blood()
         self.spirometry = {s: float(spirometry[k]) for s, k in SPIROMETRY.items()} \
             if spirometry else {}
         self.p_pa_mean_window = p_pa_mean_window
         self.windows = {b: _Windows(names, horizon) for b, names in SERIES.items()}
-        self.onsets = collections.deque(maxlen=MAX_BREATHS)   # (t, etco2, V_A at onset)
-        self._last_flow = None   # (t, airflow, p_CO2_al, V_A) of the last process sample
+        self.breaths = BreathLog(MAX_BREATHS)
 
     def add_window(self, block: str, t0: float, dt: float, names, data: np.ndarray) -> bool:
         """Take one monitor window (``data[j]`` = series ``names[j]``); False if not needed."""
@@ -152,24 +146,9 @@ class TwinPredictor:
             return False
         data = np.asarray(data, dtype=float).reshape(len(names), -1)[rows]
         if block == "process":
-            self._breaths(t0, dt, data)
+            self.breaths.add(float(t0), float(dt), data[3], data[2], data[4])
         self.windows[block].add(float(t0), float(dt), data)
         return True
-
-    def _breaths(self, t0: float, dt: float, data: np.ndarray) -> None:
-        """Record breath onsets (airflow turning inspiratory) and the end-tidal pCO2 before."""
-        q, pco2, va = data[3], data[2], data[4]
-        prev, first = self._last_flow, t0
-        if prev is not None and t0 <= prev[0]:           # the twin restarted
-            self.onsets.clear()
-            prev = None
-        if prev is not None and abs(prev[0] + dt - t0) < 0.5 * dt:   # continues the last window
-            q, pco2, va = (np.concatenate(([a], b)) for a, b in zip(prev[1:], (q, pco2, va)))
-            first = t0 - dt
-        for i in onsets(q):
-            self.onsets.append((first + i * dt, float(pco2[i - 1]), float(va[i])))
-        self._last_flow = (t0 + (data.shape[1] - 1) * dt, float(data[3, -1]), float(data[2, -1]),
-                           float(data[4, -1]))
 
     @property
     def latest(self) -> float:
@@ -188,33 +167,25 @@ class TwinPredictor:
         p = self.windows["process"]
         if signal in SPIROMETRY:
             return self.spirometry.get(signal, math.nan), t
-        if signal == "spo2":
-            v, tp = p.at("p_O2_Sa", t)
-            return (100.0 * mwc_saturation(v, self.blood) if math.isfinite(v) else v), tp
-        if signal in ("pulse_rate", "heart_rate"):
-            return self.windows["actuator"].at("heart_rate", t)
-        simple = {"pao2": "p_O2_Sa", "paco2": "p_CO2_Sa", "flow": "airflow", "p_pa": "P_pa",
-                  "fio2": "f_O2_m"}
+        if signal in POINT:
+            block, series = POINT[signal]
+            return self.windows[block].at(series, t)
+        simple = {"flow": "airflow", "p_pa": "P_pa", "fio2": "f_O2_m"}
         if signal in simple:
             return p.at(simple[signal], t)
-        if signal in ("etco2", "respiratory_rate", "volume"):
-            before = [o for o in self.onsets if o[0] <= t]
-            if signal == "etco2":
-                return (before[-1][1], before[-1][0]) if before else (math.nan, math.nan)
-            if signal == "volume":
-                v, tp = p.at("V_A", t)
-                return (v - before[-1][2], tp) if before else (math.nan, math.nan)
-            last = before[-(RR_BREATHS + 1):]
-            if len(last) < 2:
-                return math.nan, math.nan
-            return 60.0 * (len(last) - 1) / (last[-1][0] - last[0][0]), last[-1][0]
+        if signal in BREATH_SIGNALS:
+            return self.breaths.at(signal, t)
+        if signal == "volume":
+            before = self.breaths.before(t)
+            v, tp = p.at("V_A", t)
+            return (v - before[-1][2], tp) if before else (math.nan, math.nan)
         if signal == "co2":
             q, tp = p.at("airflow", t)
             pco2, _ = p.at("p_CO2_al", t)
             return (pco2 if q < 0.0 else 0.0) if math.isfinite(q) else math.nan, tp
         if signal == "p_pa_mean":
             tp = min(t, p.last_time)
-            return p.mean("P_pa", tp - self.p_pa_mean_window, tp), tp
+            return p.mean("P_pa", tp, self.p_pa_mean_window), tp
         if signal in ("hco3", "ph"):
             z, tp = self.windows["blood_gases"].at("hco3_sa", t)
             if signal == "hco3":

@@ -15,7 +15,8 @@ import math
 
 import numpy as np
 
-from .spec import DERIVED, DEVICES, SIGNAL_DEVICE, SIGNALS
+from ..measures.catalogue import DERIVED, SIGNALS
+from .spec import DEVICES, SIGNAL_DEVICE
 from .validate import Validator
 
 WAVEFORM_BATCH = 0.1   # s of waveform samples per assembled reading (at most)

@@ -13,12 +13,12 @@ CSV mapping YAML (``copd-twin replay FILE.csv --map MAP.yaml``)::
       # period: 1.0            #   or no column: row i is at i * period seconds
     delimiter: ","             # optional; default: sniffed among , ; tab
     zero_means_missing: true   # optional: true | false | [signal, ...]; default: the spec's
-    columns:                   # file column -> signal (copd_twin.streams.spec) and its unit
+    columns:                   # file column -> signal (copd_twin.measures.catalogue) and its unit
       SpO2: {signal: spo2, unit: "%"}
       EtCO2_kPa: {signal: etco2, unit: kPa}
     ignore: [comment]          # columns present on purpose (not reported as unknown)
 
-Without a mapping, a CSV column or WFDB channel named like a signal (``spec.ALIASES``: HR,
+Without a mapping, a CSV column or WFDB channel named like a signal (``catalogue.ALIASES``: HR,
 SpO2, RESP, PULSE, ...) is taken in the signal's canonical unit (CSV) or the header's unit
 (WFDB), and the CSV time column is ``t`` or ``time`` in seconds. Columns and channels that
 map to no signal are reported as ``unknown_column:<name>`` with the number of values ignored.
@@ -35,10 +35,11 @@ from pathlib import Path
 
 import numpy as np
 
+from ..measures.catalogue import SIGNALS, signal_for_name, unit_factor, with_overrides
 from ..model.config import ConfigError, _read_yaml
 from .msgtypes import typestore
 from .readings import Reading, check_reading, readings_from_columns
-from .spec import DERIVED, DEVICES, SIGNALS, signal_for_name, unit_factor, with_overrides
+from .spec import DEVICES, SIGNAL_DEVICE
 from .validate import Counts, Validator
 
 TIME_UNITS = {"s": 1.0, "ms": 1e-3, "min": 60.0, "h": 3600.0}
@@ -162,8 +163,8 @@ def load_mapping(path: str | Path) -> Mapping:
 
 
 def _check_signal(sig, where: str) -> str:
-    if not isinstance(sig, str) or sig not in SIGNALS or sig in DERIVED:
-        valid = ", ".join(s for s in SIGNALS if s not in DERIVED)
+    if not isinstance(sig, str) or sig not in SIGNAL_DEVICE:     # a device message carries it
+        valid = ", ".join(s for s in SIGNALS if s in SIGNAL_DEVICE)
         raise StreamError(f"{where}: unknown signal {sig!r} (valid: {valid})")
     return sig
 
@@ -278,7 +279,7 @@ def read_csv(path: Path, m: Mapping, counts: Counts) -> tuple:
         used = set()
         for name in header:
             sig = signal_for_name(name)
-            if sig and sig not in DERIVED and sig not in used and name != tcol:
+            if sig in SIGNAL_DEVICE and sig not in used and name != tcol:
                 mapped[name] = ColumnMap(sig, None)
                 used.add(sig)
     for name in index:
@@ -351,7 +352,7 @@ def read_wfdb(path: Path, m: Mapping | None, counts: Counts) -> tuple:
         cm = (m.columns.get(name) if m and m.columns else None)
         if cm is None and not (m and m.columns):
             sig = signal_for_name(name)
-            cm = ColumnMap(sig, rec.units[j]) if sig and sig not in DERIVED else None
+            cm = ColumnMap(sig, rec.units[j]) if sig in SIGNAL_DEVICE else None
         if cm is None or cm.signal in used or (m and name in m.ignore):
             if not (m and name in m.ignore):
                 counts.note(src, f"unknown_column:{name}", n)

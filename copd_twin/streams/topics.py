@@ -24,7 +24,8 @@ namespace). The observer reads the twin's ``process/monitor``, ``actuator/monito
 
 from __future__ import annotations
 
-from .spec import DEVICES, SIGNALS
+from ..measures.catalogue import DERIVED, SIGNALS
+from .spec import DEVICES, SIGNAL_DEVICE
 
 ALERTS_TOPIC = "alerts"
 OBSERVER_PREFIX = "observer"
@@ -38,8 +39,8 @@ def observation_topic(signal: str) -> str:
 
 
 def observed_signals() -> tuple:
-    """Signals with an observer topic: every measured signal (FEV1/FVC, derived, included)."""
-    return tuple(SIGNALS)
+    """Signals with an observer topic: those a device carries, and those derived from them."""
+    return tuple(s for s in SIGNALS if s in SIGNAL_DEVICE or s in DERIVED)
 
 
 def stream_topics() -> list:

@@ -1,7 +1,7 @@
 """Per-sample validation of measurement streams: every sample accepted or rejected with a reason.
 
 A sample is ``(signal, t, value)`` with ``t`` in seconds of the twin's clock. :class:`Validator`
-checks it against the signal's :class:`~copd_twin.streams.spec.SignalSpec` in this order and
+checks it against the signal's :class:`~copd_twin.measures.catalogue.SignalSpec` in this order and
 stops at the first failure (exactly one reason per rejected sample):
 
 1. time: not finite (``bad_time``), too far ahead of / behind the clock (``time_future``,
@@ -26,7 +26,7 @@ import math
 
 import numpy as np
 
-from .spec import SIGNALS, apply_heuristic, unit_factor
+from ..measures.catalogue import SIGNALS, apply_heuristic, in_range, unit_factor
 
 TIME_REASONS = ("bad_time", "time_future", "time_too_old", "out_of_order", "duplicate")
 VALUE_REASONS = ("nan", "inf", "zero_missing", "negative", "out_of_range")
@@ -143,7 +143,7 @@ class Validator:
                 v, converted = apply_heuristic(spec.heuristic, v)
             if spec.lo >= 0.0:
                 reasons[(reasons == "") & (v < 0.0)] = "negative"
-            reasons[(reasons == "") & ~((v >= spec.lo) & (v <= spec.hi))] = "out_of_range"
+            reasons[(reasons == "") & ~in_range(spec, v)] = "out_of_range"
 
         # time checks, then order and gaps (sequential)
         reasons[~np.isfinite(t)] = "bad_time"
@@ -177,7 +177,7 @@ class Validator:
                     v, converted = v * f, True
             if spec.lo >= 0.0 and v < 0.0:
                 reason = "negative"
-            elif not spec.lo <= v <= spec.hi:
+            elif not in_range(spec, v):
                 reason = "out_of_range"
             else:
                 reason = ""

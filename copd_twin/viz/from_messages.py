@@ -160,7 +160,8 @@ def log_measured(log, stream: str, msg, units: dict | None = None) -> None:
 
 def stream_units() -> dict:
     """``{stream: {field: unit}}`` of the measurement streams (units of their signals)."""
-    from ..streams.spec import DEVICES, SIGNALS
+    from ..measures.catalogue import SIGNALS
+    from ..streams.spec import DEVICES
     return {d.name: {f: SIGNALS[sig].unit for f, sig in d.scalars + d.waveforms
                      if sig in SIGNALS} for d in DEVICES.values()}
 

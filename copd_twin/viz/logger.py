@@ -32,7 +32,7 @@ import numpy as np
 import rerun as rr
 
 from . import entities as ent
-from .derived import Alerts, BreathDetector, FlowVolume
+from .derived import BreathDetector, FlowVolume
 from .entities import CONTROL_LOOP, EVENTS, FLOW_VOLUME, TREND, Entity
 
 TIMELINE = "sim_time"
@@ -48,7 +48,7 @@ MANOEUVRES_KEPT = 16                  # spirometry manoeuvres remembered (their 
 NODE_COLOR = (90, 140, 200)           # graph node of a block that delivers
 STALE_COLOR = (220, 50, 50)           # ... of a block reported missing (outputs stale)
 NODE_POSITIONS = ((0.0, 0.0), (260.0, 0.0), (520.0, 0.0), (260.0, 160.0))
-# per-window summaries (graph labels, alerts, trends): {source: ((key, series, reducer), ...)}
+# per-window summaries (graph labels, trends): {source: ((key, series, reducer), ...)}
 def _MEAN(a):
     return np.add.reduce(a) / a.size
 
@@ -141,7 +141,7 @@ class TwinLogger:
         self._plans = {}               # (source, names) -> [(Entity, component rows)]
         self._fallback = {}            # (source, name) -> Entity
         self._last_index = {}          # source -> last window index seen
-        self._means = {}               # source -> {key: window summary} (graph labels, alerts)
+        self._means = {}               # source -> {key: window summary} (graph labels)
         self._summary_plans = {}       # (source, names) -> ([(key, row, reducer)], positions)
         self._offsets = {}             # (n, stride, first, dt) -> sample times from t0
         self._strides = {}             # (tier, dt) -> stride
@@ -149,7 +149,6 @@ class TwinLogger:
         self._joined = set()           # sources seen by _join
         self.breaths = BreathDetector()
         self.flow_volume = FlowVolume()
-        self.alerts = Alerts()
         self._last_breath = None
         self.windows = 0
         self.duplicates = 0            # repeated windows dropped
@@ -327,9 +326,6 @@ class TwinLogger:
         t_end = t0 + (n - 1) * dt
         means = {key: fn(data[j]) for key, j, fn in reducers}
         self._means[source] = means
-        if means:
-            for t, level, text in self.alerts.check(t_end, source, means):
-                self.log_event(t, "alerts", text, level)
         if source == "process" and "P_sys" in means:
             self._row(ent.DERIVED[3].path, t_end, [means["P_sys"], means["P_map"], means["P_dia"]])
         if source == "process" and "V_A" in pos and "airflow" in pos:
@@ -343,11 +339,6 @@ class TwinLogger:
                 self._row(ent.DERIVED[1].path, b.t, [b.tidal_volume])
                 self._row(ent.DERIVED[2].path, b.t, [b.minute_ventilation])
                 self._last_breath = b
-                for ev in self.alerts.check(b.t, "breath", {"respiratory_rate": b.rate}):
-                    self.log_event(ev[0], "alerts", ev[2], ev[1])
-            for t, level, text in self.alerts.check_apnea(t_end,
-                                                          self.breaths.seconds_since_onset()):
-                self.log_event(t, "alerts", text, level)
             self._join(k0, n, "process", t0, dt, {"V_A": v, "airflow": q})
             self._graph(t_end)
         if source == "actuator" and "spirometry_phase" in pos:
