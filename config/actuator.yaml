@@ -34,7 +34,6 @@
     #   D_O2: 0.00035  # L/s/mmHg, gas-side O2 diffusing capacity
     #   D_CO2: 0.00708  # L/s/mmHg, gas-side CO2 diffusing capacity
     #   V_cap: 0.07  # L, pulmonary capillary blood volume
-    #   f_CO2_m: 0.0  # 1, inspired CO2 fraction
     # numerics:
     #   dt: 0.001  # s, block step = sample period of every exchanged signal
     #   window: 1.0  # s, communication window (one message per block per window)

@@ -18,7 +18,6 @@
     #   D_O2: 0.00035  # L/s/mmHg, gas-side O2 diffusing capacity
     #   D_CO2: 0.00708  # L/s/mmHg, gas-side CO2 diffusing capacity
     #   V_cap: 0.07  # L, pulmonary capillary blood volume
-    #   f_CO2_m: 0.0  # 1, inspired CO2 fraction
     # blood:
     #   K_O2: 0.2  # ml/ml, Ellwein O2 capacity
     #   k_O2: 0.046  # 1/mmHg

@@ -89,6 +89,7 @@ observer:
 
 drive:
   fio2: scenario              # scenario | measured: the process takes measured/inspired_o2
+  fico2: scenario             # scenario | measured: the process takes measured/inspired_co2
   arterial_gases: simulated   # simulated | measured: the sensor gets the measured blood gas
   max_hold: 3600.0            # s a measured blood gas keeps driving the sensor after its
                               # stamp; then the simulated gases are used again (an FiO2 is a

@@ -57,7 +57,7 @@ def cmd_simulate(args) -> int:
     from .measures.tpss import TPSS_UNITS, tpss
     from .model.config import load_params, load_scenario
     from .model.loop import ClosedLoop
-    from .model.scenario import check_fio2
+    from .model.scenario import check_fico2, check_fio2
     import dataclasses
 
     params = load_params(args.preset)
@@ -67,6 +67,9 @@ def cmd_simulate(args) -> int:
     if args.fio2 is not None:
         check_fio2(args.fio2, "--fio2")
         scenario = dataclasses.replace(scenario, fio2=((0.0, args.fio2),))
+    if args.fico2 is not None:
+        check_fico2(args.fico2, "--fico2")
+        scenario = dataclasses.replace(scenario, fico2=((0.0, args.fico2),))
     if args.last <= 0 or args.last > scenario.duration:
         raise ConfigError(f"--last {args.last}: must be in (0, duration = {scenario.duration}]")
     update, close = _progress(scenario.duration, args.quiet)
@@ -124,6 +127,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scenario", default=None, help="scenario name or YAML file (default rest)")
     p.add_argument("--duration", type=float, default=None, help="simulated seconds (700)")
     p.add_argument("--fio2", type=float, default=None, help="constant inspired O2 fraction")
+    p.add_argument("--fico2", type=float, default=None,
+                   help="constant inspired CO2 fraction (0.05 = 5 %% CO2)")
     p.add_argument("--last", type=float, default=200.0, help="statistics window [s] (200)")
     p.add_argument("--out", default=None, help="write the trace to FILE.csv or FILE.parquet")
     p.add_argument("--every", type=float, default=0.01,

@@ -17,8 +17,9 @@ There is no ros2 launch with the PyPI wheels, so this is a small launcher of its
   clock (lockstep) and the twin re-sends what it needs; the recorder continues in a new
   segment ``FILE.N.mcap``, the viz node in the same Rerun recording (and ``FILE.N.rrd`` with
   ``--rerun-save``) (docs/reliability.md);
-- ``--drive fio2,arterial_gases`` (or a streams YAML) adds the drive node: measured inputs in
-  place of simulated ones (the process reads ``drive/fio2``; the sensor ``blood_gases_driven``);
+- ``--drive fio2,fico2,arterial_gases`` (or a streams YAML) adds the drive node: measured
+  inputs in place of simulated ones (the process reads ``drive/fio2``, ``drive/fico2``; the
+  sensor ``blood_gases_driven``);
 - ``--nodes a,b`` starts only part of the twin (the rest on another host);
 - stops all nodes (SIGINT, then SIGTERM, then SIGKILL) on Ctrl-C / SIGTERM, when the run ends
   or when a node dies for good, and returns non-zero when a node failed.
@@ -97,9 +98,10 @@ def add_launch_parser(subparsers) -> argparse.ArgumentParser:
                         "measurement streams (thresholds: config/streams.yaml or this file)")
     p.add_argument("--drive", default=None, metavar="WHAT|STREAMS.yaml",
                    help="measured inputs in place of simulated ones, via the drive node: "
-                        "'fio2' (inspired O2 from measured/inspired_o2), 'arterial_gases' "
-                        "(measured/blood_gas into the sensor) or both comma-separated; or a "
-                        "streams YAML whose drive: section selects them")
+                        "'fio2' (inspired O2 from measured/inspired_o2), 'fico2' (inspired "
+                        "CO2 from measured/inspired_co2), 'arterial_gases' (measured/blood_gas "
+                        "into the sensor), comma-separated; or a streams YAML whose drive: "
+                        "section selects them")
     p.add_argument("--nodes", default="", metavar="A,B,...",
                    help="start only these nodes of the twin (e.g. sensor,controller here, the "
                         "rest on another host); the coordinator still waits for all")
@@ -149,12 +151,12 @@ def check_options(args) -> dict:
             "drive": drive_settings(args)}
 
 
-DRIVABLE = {"fio2": "measured", "arterial_gases": "measured"}
+DRIVABLE = {"fio2": "measured", "fico2": "measured", "arterial_gases": "measured"}
 
 
 def drive_settings(args) -> dict | None:
     """``--drive``: {"config": streams YAML for the drive node (None: write ``yaml``),
-    "yaml": its text, "fio2": bool, "arterial_gases": bool}; None without ``--drive``."""
+    "yaml": its text, "fio2": bool, "fico2": bool, "arterial_gases": bool}; None without ``--drive``."""
     from .streams.alerts import load_config
     if args.drive is None:
         return None
@@ -178,10 +180,11 @@ def drive_settings(args) -> dict | None:
         raise LaunchError(f"--drive: {e}") from None
     out = {"config": config, "yaml": text,
            "fio2": drive.get("fio2") == "measured",
+           "fico2": drive.get("fico2") == "measured",
            "arterial_gases": drive.get("arterial_gases") == "measured"}
-    if not (out["fio2"] or out["arterial_gases"]):
-        raise LaunchError(f"--drive {spec}: its drive: section drives nothing (set drive.fio2 "
-                          f"or drive.arterial_gases to measured)")
+    if not (out["fio2"] or out["fico2"] or out["arterial_gases"]):
+        raise LaunchError(f"--drive {spec}: its drive: section drives nothing (set drive.fio2, "
+                          f"drive.fico2 or drive.arterial_gases to measured)")
     return out
 
 
@@ -208,6 +211,7 @@ def node_parameters(args, settings: dict, participants: list, checkpoint_dir=Non
     if drive:
         out["drive"] = {"config": drive["config"] or ""}
         out["process"]["drive_fio2"] = drive["fio2"]
+        out["process"]["drive_fico2"] = drive["fico2"]
     return out
 
 

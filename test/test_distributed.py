@@ -127,15 +127,20 @@ def cpu_seconds(pid):
 
 # --- (a) equivalence ---------------------------------------------------------------------------
 def test_lockstep_run_is_bit_identical_to_the_in_process_loop(ros_env, tmp_path):
-    """60 s lockstep on the healthy preset, recorded, equals ClosedLoop window by window."""
+    """60 s lockstep on the healthy preset, recorded, equals ClosedLoop window by window; the
+    scenario steps the inspired O2 and steps and ramps the inspired CO2."""
     from copd_twin.model.config import load_params, load_scenario
     bag = tmp_path / 'x.mcap'
+    scenario = tmp_path / 'gas_steps.yaml'
+    scenario.write_text('name: gas-steps\nduration: 60.0\nfio2: [[0.0, 0.21], [20.0, 0.15]]\n'
+                        'fico2: [[0.0, 0.0], [30.0, 0.05], [40.0, 0.03, 10.0]]\n')
     res = launch(ros_env, '--duration', '60', '--mode', 'lockstep', '--preset', 'healthy',
-                 '--record', str(bag))
+                 '--scenario', str(scenario), '--record', str(bag))
     assert res.returncode == 0, res.stdout + res.stderr
     assert bag.is_file() and not Path(str(bag) + '.part').exists()
     windows, other = read_bag(bag)
-    bad = compare_with_in_process(windows, load_params('healthy'), load_scenario(None), 60)
+    bad = compare_with_in_process(windows, load_params('healthy'), load_scenario(str(scenario)),
+                                  60)
     assert not bad, '\n'.join(bad[:20])
     # /clock: from 0 to 60 s, never backwards, one tick per window in lockstep
     clock = [m.clock.sec + m.clock.nanosec * 1e-9 for _, m in other['/clock']]
@@ -393,7 +398,7 @@ def test_launch_refuses_bad_options(ros_env, venv_python):
                                               "not a valid ROS namespace", "numerics.window",
                                               "invalid choice: 'fast'",
                                               "--drive 'oxygen': one or more of fio2, "
-                                              "arterial_gases", "drives nothing",
+                                              "fico2, arterial_gases", "drives nothing",
                                               "--drive: ")):
         assert code == 2 and message in err and 'Traceback' not in err, (code, err)
 

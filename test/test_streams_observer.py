@@ -16,7 +16,7 @@ from copd_twin.model.loop import ClosedLoop
 from copd_twin.model.params import Params
 from copd_twin.model.config import load_params
 from copd_twin.streams.alerts import ACTIVE, CLEARED, RAISED, AlertEngine, load_config
-from copd_twin.streams.drive import GasOverride, MeasuredFiO2
+from copd_twin.streams.drive import GasOverride, MeasuredSetting
 from copd_twin.streams.observer import HELD, MEASURED, PREDICTION, Observer
 from copd_twin.streams.readings import Reading
 from copd_twin.streams.sources import load_recording
@@ -349,7 +349,7 @@ def test_config_errors_name_the_key(tmp_path):
 def test_measured_fio2_drives_the_process():
     loop = ClosedLoop()
     base = loop.scenario
-    fio2 = MeasuredFiO2()
+    fio2 = MeasuredSetting("fio2")
     proc = loop.blocks["process"]
     j = [m[0] for m in proc.monitors].index("f_O2_m")
     seen = []

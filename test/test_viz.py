@@ -14,7 +14,7 @@ from copd_twin.model.loop import ClosedLoop  # noqa: E402
 from copd_twin.model.scenario import spirometry_test  # noqa: E402
 from copd_twin.viz import entities as ent  # noqa: E402
 from copd_twin.viz.blueprint import build_blueprint  # noqa: E402
-from copd_twin.viz.derived import BreathDetector, FlowVolume  # noqa: E402
+from copd_twin.viz.derived import BreathTrend, FlowVolume  # noqa: E402
 from copd_twin.viz.logger import TwinLogger, log_loop, log_trace  # noqa: E402
 
 DT, N = 1e-3, 1000
@@ -63,9 +63,9 @@ def _breathing(period=4.0, vt=0.5, duration=60.0, v0=2.0):
     return t, v, q
 
 
-def test_breath_detector_recovers_rate_and_tidal_volume_across_windows():
+def test_breath_trend_recovers_rate_and_tidal_volume_across_windows():
     t, v, q = _breathing(period=4.0, vt=0.5)
-    det = BreathDetector()
+    det = BreathTrend()
     breaths = []
     for k in range(t.size // N):
         sl = slice(k * N, (k + 1) * N)

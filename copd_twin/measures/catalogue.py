@@ -30,6 +30,7 @@ ph                 1       6.5 .. 8.0    miss
 p_pa_mean          mmHg    2 .. 100      miss
 p_pa               mmHg    -10 .. 150    ok    (waveform)
 fio2               1       0.05 .. 1     miss  1 < v <= 100: percent, / 100
+fico2              1       0 .. 0.1      ok    (0 in air is real; mmHg / kPa at 760 mmHg)
 minute_ventilation L/min   0.5 .. 150    miss  (the fit's files; no device message has it)
 =================  ======  ============  ====  =========================================
 
@@ -45,7 +46,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..model.scenario import FIO2_RANGE
+from ..model.scenario import FICO2_RANGE, FIO2_RANGE
 
 
 class SignalSpec(NamedTuple):
@@ -101,6 +102,9 @@ UNITS = {
              "breaths/min": 1.0, "rpm": 1.0, "pm": 1.0, "hz": 60.0, "1/s": 60.0},
     "saturation": {"%": 1.0, "percent": 1.0, "1": 100.0, "fraction": 100.0},
     "fraction": {"1": 1.0, "fraction": 1.0, "%": 0.01, "percent": 0.01},
+    # an inspired gas reading in partial pressure: fraction of the standard barometric pressure
+    "gas_fraction": {"1": 1.0, "fraction": 1.0, "%": 0.01, "percent": 0.01,
+                     "mmhg": 1.0 / 760.0, "torr": 1.0 / 760.0, "kpa": 1.0 / 101.325},
     "flow": {"l/s": 1.0, "l/min": 1.0 / 60.0, "ml/s": 1e-3},
     "volume": {"l": 1.0, "ml": 1e-3},
     "concentration": {"mmol/l": 1.0, "meq/l": 1.0, "mm": 1.0, "mol/l": 1e3},
@@ -142,6 +146,9 @@ SIGNALS = {s.name: s for s in (
        waveform=True, min_gap=0.5, stale_after=10.0),
     _S("fio2", "1", "fraction", *FIO2_RANGE, True, "inspired O2 fraction (a setting: holds)",
        (1.0, 100.0, 0.01), min_gap=np.inf, stale_after=np.inf),
+    _S("fico2", "1", "gas_fraction", *FICO2_RANGE, False,
+       "inspired CO2 fraction (a setting or an inspired reading: holds)",
+       min_gap=np.inf, stale_after=np.inf),
     _S("minute_ventilation", "L/min", "ventilation", 0.5, 150.0, True, "minute ventilation"),
 )}
 del _S
@@ -187,6 +194,7 @@ ALIASES = {
     "p_pa_mean": ("PAPmean", "PAPMean", "mPAP", "PAP_mean"),
     "p_pa": ("PAP", "PA"),
     "fio2": ("FiO2", "FIO2"),
+    "fico2": ("FiCO2", "FICO2", "InCO2", "ICO2"),
     "minute_ventilation": ("VE", "MV", "MinVol"),
 }
 _ALIAS_INDEX = {a.lower(): sig for sig, names in ALIASES.items() for a in names + (sig,)}

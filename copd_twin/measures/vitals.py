@@ -23,10 +23,12 @@ respiratory_rate      60 k / (t_n - t_n-k) [1/min] over the last k = min(:data:`
                       averages a few breaths)
 minute_ventilation    the volume inspired over those same k breaths x 60 / (t_n - t_n-k)
                       [L/min]
+tidal_volume [L]      the volume inspired over those k breaths / k
 ====================  ========================================================================
 
 A value the run cannot give yet is NaN: etco2 before the first breath onset, the rate and the
-ventilation before the second. Breath onsets are :func:`copd_twin.measures.breaths.onsets` of the
+ventilation before the second. The viewer's breath-by-breath trends are the same signals
+over one breath (``breaths=1`` of :func:`per_breath`). Breath onsets are :func:`copd_twin.measures.breaths.onsets` of the
 airflow at the mouth.
 """
 
@@ -40,12 +42,12 @@ from ..model.loop import Trace
 from .breaths import onsets
 
 SIGNALS = ("spo2", "etco2", "respiratory_rate", "heart_rate", "pulse_rate", "p_pa_mean",
-           "pao2", "paco2", "minute_ventilation")
+           "pao2", "paco2", "minute_ventilation", "tidal_volume")
 # signal -> (block, monitor series) of the signals read at one instant
 POINT = {"spo2": ("process", "SaO2"), "heart_rate": ("actuator", "heart_rate"),
          "pulse_rate": ("actuator", "heart_rate"), "pao2": ("process", "p_O2_Sa"),
          "paco2": ("process", "p_CO2_Sa")}
-BREATH_SIGNALS = ("etco2", "respiratory_rate", "minute_ventilation")
+BREATH_SIGNALS = ("etco2", "respiratory_rate", "minute_ventilation", "tidal_volume")
 P_PA_MEAN_S = 5.0        # s of P_pa averaged for the mean pressure
 RR_BREATHS = 4           # breath intervals averaged for the rate and the ventilation
 # block -> the monitor series the vital signs are computed from
@@ -55,24 +57,27 @@ _EPS = 1e-9              # s: sample times that differ by rounding only are the 
 
 
 def per_breath(t_on: np.ndarray, etco2_on: np.ndarray, inspired_on: np.ndarray,
-               n: np.ndarray) -> dict:
-    """The breath-by-breath signals at samples that follow ``n`` onsets (n[j] = how many
-    onsets lie at or before sample j), from the onsets' times [s], the end-tidal pCO2 before
-    each [mmHg] and the inspired volume accumulated up to each [L]: {signal: values}."""
+               n: np.ndarray, breaths: int = RR_BREATHS) -> dict:
+    """The breath signals at samples that follow ``n`` onsets (n[j] = how many onsets lie at
+    or before sample j), from the onsets' times [s], the end-tidal pCO2 before each [mmHg] and
+    the inspired volume accumulated up to each [L], averaged over the last ``breaths``
+    breaths: {signal: values}."""
     n = np.asarray(n, dtype=int)
     last = np.clip(n - 1, 0, None)
-    k = np.clip(np.minimum(RR_BREATHS, n - 1), 0, None)
+    k = np.clip(np.minimum(breaths, n - 1), 0, None)
     first = last - k
     nan = np.full(n.shape, np.nan)
     if len(t_on) == 0:
-        return {"etco2": nan, "respiratory_rate": nan, "minute_ventilation": nan}
+        return {s: nan for s in BREATH_SIGNALS}
     span = t_on[last] - t_on[first]
     ok = k > 0
     with np.errstate(divide="ignore", invalid="ignore"):
         rr = np.where(ok, 60.0 * k / span, np.nan)
-        ve = np.where(ok, (inspired_on[last] - inspired_on[first]) * 60.0 / span, np.nan)
+        volume = inspired_on[last] - inspired_on[first]
+        ve = np.where(ok, volume * 60.0 / span, np.nan)
+        vt = np.where(ok, volume / np.maximum(k, 1), np.nan)
     return {"etco2": np.where(n > 0, etco2_on[last], np.nan), "respiratory_rate": rr,
-            "minute_ventilation": ve}
+            "minute_ventilation": ve, "tidal_volume": vt}
 
 
 def window_mean(times: np.ndarray, values: np.ndarray, t: float,
@@ -125,12 +130,17 @@ class BreathLog:
 
     def __init__(self, maxlen: int = 64):
         self.onsets = collections.deque(maxlen=maxlen)   # (t, etco2, V_A, inspired)
+        self.count = 0             # onsets found since the log began (or started over)
         self._last = None          # (t, airflow, p_CO2_al, V_A) of the last sample
         self._inspired = 0.0       # L inspired since the stream began, up to the last sample
         self._start = None         # time of the stream's first sample (since its last restart)
 
-    def add(self, t0: float, dt: float, q: np.ndarray, pco2: np.ndarray, v_a: np.ndarray):
-        """Take one window: airflow [L/s], p_CO2,al [mmHg] and V_A [L], sample i at t0 + i dt."""
+    def add(self, t0: float, dt: float, q: np.ndarray, pco2: np.ndarray | None,
+            v_a: np.ndarray) -> int:
+        """Take one window: airflow [L/s], p_CO2,al [mmHg] (None: no end-tidal values) and V_A
+        [L], sample i at t0 + i dt; returns the number of onsets it held."""
+        q, v_a = np.asarray(q, dtype=float), np.asarray(v_a, dtype=float)
+        pco2 = np.full(q.shape, np.nan) if pco2 is None else np.asarray(pco2, dtype=float)
         first, inspired = t0, self._inspired
         prev = self._last
         if prev is not None and t0 <= prev[0]:                 # the twin restarted
@@ -142,14 +152,18 @@ class BreathLog:
             inspired -= max(prev[1], 0.0) * dt               # the joined sample is counted again
         else:
             self.onsets.clear()
+            self.count = 0
             inspired = 0.0
             self._start = t0
         cum = inspired + np.concatenate(([0.0], np.cumsum(np.clip(q, 0.0, None)))) * dt
-        for i in onsets(q):
+        found = onsets(q)
+        for i in found:
             self.onsets.append((first + i * dt, float(pco2[i - 1]), float(v_a[i]),
                                 float(cum[i])))
+        self.count += found.size
         self._inspired = float(cum[-1])
         self._last = (first + (q.size - 1) * dt, float(q[-1]), float(pco2[-1]), float(v_a[-1]))
+        return int(found.size)
 
     def seconds_since_onset(self, t: float) -> float:
         """Seconds from the last breath onset (or the stream's start) to t; 0 before data."""
@@ -160,6 +174,16 @@ class BreathLog:
     def before(self, t: float) -> list:
         """The onsets at or before t, oldest first: (t, etco2, V_A, inspired)."""
         return [o for o in self.onsets if o[0] <= t + _EPS]
+
+    def last_breaths(self, m: int, breaths: int = 1) -> dict:
+        """The breath signals at each of the last ``m`` onsets (over ``breaths`` breaths each):
+        {"t": onset times, signal: values}; the breath-by-breath trend."""
+        on = list(self.onsets)
+        if not on or m <= 0:
+            return {"t": np.array([])}
+        t_on, et, _, vin = (np.array(c) for c in zip(*on))
+        n = np.arange(len(on) - min(m, len(on)), len(on)) + 1
+        return dict(per_breath(t_on, et, vin, n, breaths), t=t_on[n - 1])
 
     def at(self, signal: str, t: float) -> tuple:
         """(value, time of the last onset it is from) of a breath signal at t; NaN if none."""

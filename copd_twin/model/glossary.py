@@ -22,6 +22,7 @@ GLOSSARY = {
     "f_CO2_al": ("f_CO2,al", "1", "alveolar CO2 mole fraction", "S.6"),
     "f_O2_d": ("f_O2,d", "1", "dead-space O2 fraction (latched, spec §3.2)", "S.10"),
     "f_O2_m": ("f_O2,m", "1", "inspired (mouth) O2 fraction", "S.10"),
+    "f_CO2_m": ("f_CO2,m", "1", "inspired (mouth) CO2 fraction", "S.10"),
     "p_O2_al": ("p_O2,al", "mmHg", "alveolar O2 partial pressure", "S.7"),
     "p_CO2_al": ("p_CO2,al", "mmHg", "alveolar CO2 partial pressure", "S.8"),
     "D_O2": ("D_O2", "L/s/mmHg", "O2 diffusing capacity (gas side; blood side / 22.4)", "S.2, S.11"),

@@ -101,8 +101,9 @@ def gas_rhs(x, P_L, regime, f_O2_i, f_CO2_i, q_pa, q_mv, V_lv, q_tv, V_rv,
 
 
 @kernel
-def inspired_gas(q, V_i, f_O2_al, f_CO2_al, f_O2_d, f_CO2_d, f_O2_m, lp):
-    """(regime, f_O2,i, f_CO2,i) of S.10 for a step starting with airflow q [L/s].
+def inspired_gas(q, V_i, f_O2_al, f_CO2_al, f_O2_d, f_CO2_d, f_O2_m, f_CO2_m, lp):
+    """(regime, f_O2,i, f_CO2,i) of S.10 for a step starting with airflow q [L/s]; the mouth
+    gas f_O2,m, f_CO2,m [1] is the scenario's (or the driven) inspired gas.
 
     Inspiration draws dead-space gas until V_D has been inspired, then mouth gas; expiration
     has no convective term (f_i = f_al).
@@ -110,5 +111,5 @@ def inspired_gas(q, V_i, f_O2_al, f_CO2_al, f_O2_d, f_CO2_d, f_O2_m, lp):
     if q <= 0.0:
         return EXPIRATION, f_O2_al, f_CO2_al
     if V_i > lp.V_D:
-        return INSPIRATION, f_O2_m, lp.f_CO2_m
+        return INSPIRATION, f_O2_m, f_CO2_m
     return INSPIRATION, f_O2_d, f_CO2_d

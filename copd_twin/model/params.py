@@ -44,7 +44,6 @@ class Lungs(NamedTuple):
     D_O2: float = 3.5e-4         # L/s/mmHg, gas-side O2 diffusing capacity
     D_CO2: float = 7.08e-3       # L/s/mmHg, gas-side CO2 diffusing capacity
     V_cap: float = 0.07          # L, pulmonary capillary blood volume
-    f_CO2_m: float = 0.0         # 1, inspired CO2 fraction
 
 
 class Circulation(NamedTuple):
@@ -260,7 +259,7 @@ _POSITIVE = (0.0, math.inf)
 BOUNDS = {
     "lungs": {"R": _POSITIVE, "E_T": _POSITIVE, "V_D": _POSITIVE, "D_O2": _POSITIVE,
               "D_CO2": _POSITIVE, "V_cap": _POSITIVE, "alpha": _POSITIVE, "P_m": _POSITIVE,
-              "p_w": _POSITIVE, "f_CO2_m": (0.0, 1.0), "V_0": (-5.0, 5.0)},
+              "p_w": _POSITIVE, "V_0": (-5.0, 5.0)},
     "circulation": {k: _POSITIVE for k in Circulation._fields},
     "transport": {k: _POSITIVE for k in Transport._fields},
     "sensor": {k: _POSITIVE for k in Sensor._fields},

@@ -1,7 +1,7 @@
 """The process block: lungs, gas exchange, circulation, tissues, transport delays and brain.
 
 Input (actuation, held over each step): P_L [mmHg], dP_L/dt [mmHg/s], E_lv, E_rv [mmHg/ml],
-vasodilation tau [1]; plus the scenario's inspired O2 fraction and metabolic scale.
+vasodilation tau [1]; plus the scenario's inspired O2 and CO2 fractions and metabolic scale.
 Output (blood_gases): arterial and brain gases of the NEXT window. The lung-to-artery transport
 delay (about 16 s) is much longer than a window, so these are known one window ahead; this is
 what lets the four blocks run as a pipeline with no algebraic loop.
@@ -36,13 +36,13 @@ MONITORS = (
     ("P_pa", "mmHg"), ("P_pv", "mmHg"), ("V_lv", "ml"), ("V_rv", "ml"), ("P_lv", "mmHg"),
     ("P_rv", "mmHg"), ("q_av", "ml/s"), ("q_sa", "ml/s"), ("q_pa", "ml/s"),
     ("p_O2_Sa", "mmHg"), ("p_CO2_Sa", "mmHg"), ("SaO2", "%"), ("p_O2_v", "mmHg"),
-    ("p_CO2_v", "mmHg"), ("f_O2_m", "1"),
+    ("p_CO2_v", "mmHg"), ("f_O2_m", "1"), ("f_CO2_m", "1"),
 )
 N_MON = len(MONITORS)
 
 
 @kernel
-def process_window(t0, dt, n, x, ring, meta, ahead, P_L, E_lv, E_rv, tau, fio2, met,
+def process_window(t0, dt, n, x, ring, meta, ahead, P_L, E_lv, E_rv, tau, fio2, fico2, met,
                    lp, bp, cp, tp, fp, n_sub, gases, mon, ws_q, ws_g, ws_f, ws_k1, ws_k2, ws_y1,
                    ws_m, ws_piv, q_mean, gx, k1, k2, k3, k4, tmp, look):
     """Advance the process over one window of n steps from t0; returns clamped lookups.
@@ -72,6 +72,7 @@ def process_window(t0, dt, n, x, ring, meta, ahead, P_L, E_lv, E_rv, tau, fio2, 
         mon[20, i] = 100.0 * mwc_saturation(p_O2_Sa, bp)
         mon[21, i], mon[22, i] = o2_pressure(gx[9], bp), co2_pressure(gx[10], bp)
         mon[23, i] = fio2[i]
+        mon[24, i] = fico2[i]
 
         # --- circulation (ROS2), step-mean flows
         V_lv0, V_rv0 = y[4], y[5]
@@ -96,7 +97,7 @@ def process_window(t0, dt, n, x, ring, meta, ahead, P_L, E_lv, E_rv, tau, fio2, 
 
         # --- gas states (RK4), inspired-gas regime from the step start (S.9-S.10)
         regime, f_O2_i, f_CO2_i = inspired_gas(q0, x[I_VI], gx[1], gx[2], x[I_FD], x[I_FD + 1],
-                                               fio2[i], lp)
+                                               fio2[i], fico2[i], lp)
         gas_rhs(gx, P_L[i], regime, f_O2_i, f_CO2_i, q_pa, q_mv, V_lv, q_tv, V_rv,
                 c_O2_ret, c_CO2_ret, z_ret, lp, bp, k1)
         for j in range(N_GAS):
@@ -195,6 +196,7 @@ class Process(Block):
         self.check_inputs(u)
         t = self.window_times(k)
         fio2 = self.scenario.fio2_at(t)
+        fico2 = self.scenario.fico2_at(t)
         met = self.scenario.metabolism_at(t)
         mon = np.empty((N_MON, self.n))
         ws = self._ws
@@ -204,7 +206,7 @@ class Process(Block):
             state["ahead"], np.ascontiguousarray(u["p_l"], dtype=float),
             np.ascontiguousarray(u["e_lv"], dtype=float),
             np.ascontiguousarray(u["e_rv"], dtype=float),
-            np.ascontiguousarray(u["vasodilation"], dtype=float), fio2, met,
+            np.ascontiguousarray(u["vasodilation"], dtype=float), fio2, fico2, met,
             *self._groups, self._n_sub, state["gases"], mon,
             ws.q, ws.g, ws.f, ws.k1, ws.k2, ws.y1, ws.m, ws.piv, *sq)
         self.clamped_lookups += clamped

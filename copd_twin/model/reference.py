@@ -189,6 +189,7 @@ R_CV = tuple(_P[k] for k in cv.CV_STATES)
 R_Q_AV, R_Q_SA, R_Q_PA = _P["q_av"], _P["q_sa"], _P["q_pa"]
 R_PO2_SA, R_PCO2_SA, R_SAO2 = _P["p_O2_Sa"], _P["p_CO2_Sa"], _P["SaO2"]
 R_PO2_V, R_PCO2_V, R_FO2_M = _P["p_O2_v"], _P["p_CO2_v"], _P["f_O2_m"]
+R_FCO2_M = _P["f_CO2_m"]
 _AM = {m[0]: _R_ACT + j for j, m in enumerate(ACT_MONITORS)}
 R_X_M, R_THETA = _AM["x_m"], _AM["theta"]
 
@@ -410,7 +411,7 @@ def _arterial(s, Q):
 
 
 @kernel
-def reference_steps(s, m0, n_steps, dt, y, d, xc, xa, fio2, met, rp, cr, sg, hp, sp, tab_g,
+def reference_steps(s, m0, n_steps, dt, y, d, xc, xa, fio2, fico2, met, rp, cr, sg, hp, sp, tab_g,
                     tab_rr, tab_a, tab_c, rtol, atol, h, ws, stats, io, mon_c, mon_a, rec):
     """Advance the reference over grid steps m0 .. m0 + n_steps - 1; returns the next h.
 
@@ -418,7 +419,7 @@ def reference_steps(s, m0, n_steps, dt, y, d, xc, xa, fio2, met, rp, cr, sg, hp,
     and ``xa`` the controller's and the actuator's block states (their layouts), whose
     discrete parts are advanced by the blocks' own window kernels with n = 1 (their own
     integration of A, h_p, x_m and theta is discarded: those are DOPRI5 states here).
-    ``fio2``, ``met`` per step; ``io`` (N_IO x 1), ``mon_c``, ``mon_a`` scratch;
+    ``fio2``, ``fico2``, ``met`` per step; ``io`` (N_IO x 1), ``mon_c``, ``mon_a`` scratch;
     ``rec`` (N_REC x n_steps) receives the monitors. Returns the proposed step, or a negative
     value on failure.
     """
@@ -453,7 +454,7 @@ def reference_steps(s, m0, n_steps, dt, y, d, xc, xa, fio2, met, rp, cr, sg, hp,
         P_L = lp.P_m - mp.P_L0 - mp.k_p * y[I_XM]
         q0 = airflow(y[0], P_L, lp)
         regime, f_O2_i, f_CO2_i = inspired_gas(q0, d[D_VI], y[G_FO2], y[G_FCO2], d[D_FD],
-                                               d[D_FD + 1], fio2[i], lp)
+                                               d[D_FD + 1], fio2[i], fico2[i], lp)
         u[U_RP], u[U_G], u[U_H], u[U_TAU] = R_app, mon_c[2, 0], H_eff, tau
         u[U_REG], u[U_FO2], u[U_FCO2] = regime, f_O2_i, f_CO2_i
 
@@ -476,6 +477,7 @@ def reference_steps(s, m0, n_steps, dt, y, d, xc, xa, fio2, met, rp, cr, sg, hp,
         r[R_PO2_V] = o2_pressure(y[G_RV], bp)
         r[R_PCO2_V] = co2_pressure(y[G_RV + 1], bp)
         r[R_FO2_M] = fio2[i]
+        r[R_FCO2_M] = fico2[i]
         for j in range(mon_a.shape[0]):
             r[_R_ACT + j] = mon_a[j, 0]
         r[R_X_M], r[R_THETA] = y[I_XM], y[I_TH]
@@ -587,11 +589,12 @@ class Reference:
         p, sc = self.params, self.scenario
         tt = (self.m + np.arange(n_steps)) * self.dt
         fio2 = np.ascontiguousarray(sc.fio2_at(tt), dtype=float)
+        fico2 = np.ascontiguousarray(sc.fico2_at(tt), dtype=float)
         met = np.ascontiguousarray(sc.metabolism_at(tt), dtype=float)
         rec = np.empty((N_REC, n_steps))
         t0 = time.perf_counter()
         h = reference_steps(self.system, self.m, n_steps, self.dt, self.y, self.d, self.xc,
-                            self.xa, fio2, met, p.ramp, p.chemoreflex, p.sensor, p.heart_rate,
+                            self.xa, fio2, fico2, met, p.ramp, p.chemoreflex, p.sensor, p.heart_rate,
                             sc.spirometry, *self._tables, self.rtol, self.atol, self.h,
                             self.ws, self.stats, self._io, self._mon_c, self._mon_a, rec)
         self.wall += time.perf_counter() - t0

@@ -1,8 +1,12 @@
 """Scenarios as data: what the environment and the protocol do to the twin over time.
 
 - ``fio2``: inspired O2 fraction f_O2,m as steps [(t_start [s], fraction), ...] (hypoxia);
+- ``fico2``: inspired CO2 fraction f_CO2,m, the same way (CO2 inhalation, rebreathing);
 - ``metabolism``: scale of the body O2 use / CO2 production as steps [(t_start, factor), ...];
 - ``spirometry``: the forced manoeuvre of MODEL_SPEC §13, overriding R_p (None = none).
+
+A step ``(t_start, value)`` holds from t_start; a ramp ``(t_start, value, ramp_s)`` moves
+linearly from the value in force at t_start to ``value`` over ramp_s seconds, then holds.
 """
 
 from __future__ import annotations
@@ -41,22 +45,42 @@ def check_fio2(v: float, what: str = "fio2") -> float:
     return float(v)
 
 
+# The plausible range of an inspired CO2 fraction: 0 in air; CO2 challenges and rebreathing
+# stay below 10 % (7 % is the usual upper step of a CO2 response test).
+FICO2_RANGE = (0.0, 0.10)
+
+
+def check_fico2(v: float, what: str = "fico2") -> float:
+    """``v`` as an inspired CO2 fraction, or ValueError naming ``what`` and the range."""
+    lo, hi = FICO2_RANGE
+    if not (np.isfinite(v) and lo <= v <= hi):
+        raise ValueError(f"{what} {v!r}: an inspired CO2 fraction in [{lo:g}, {hi:g}] "
+                         f"(0 is air, 0.05 is 5 % CO2)")
+    return float(v)
+
+
 def _check_steps(name: str, steps, lo: float, hi: float) -> tuple:
     out = []
     last = -np.inf
     for item in steps:
         try:
+            if len(item) not in (2, 3):
+                raise ValueError
             t, v = float(item[0]), float(item[1])
+            ramp = float(item[2]) if len(item) == 3 else 0.0
         except (TypeError, ValueError, IndexError):
-            raise ValueError(f"scenario.{name}: each step is [t_start, value], got {item!r}")
-        if not (np.isfinite(t) and np.isfinite(v)):
+            raise ValueError(f"scenario.{name}: each step is [t_start, value] or "
+                             f"[t_start, value, ramp_s], got {item!r}")
+        if not (np.isfinite(t) and np.isfinite(v) and np.isfinite(ramp)):
             raise ValueError(f"scenario.{name}: step {item!r} is not finite")
+        if ramp < 0:
+            raise ValueError(f"scenario.{name}: ramp_s must be >= 0, got {ramp}")
         if t < last:
             raise ValueError(f"scenario.{name}: steps must be in time order ({t} after {last})")
         if not lo <= v <= hi:
             raise ValueError(f"scenario.{name}: value {v} outside [{lo}, {hi}]")
-        out.append((t, v))
-        last = t
+        out.append((t, v, ramp) if ramp > 0 else (t, v))
+        last = t + ramp
     if not out:
         raise ValueError(f"scenario.{name}: needs at least one step")
     return tuple(out)
@@ -67,11 +91,13 @@ class Scenario:
     name: str = "rest"
     duration: float = 700.0
     fio2: tuple = ((0.0, 0.21),)
+    fico2: tuple = ((0.0, 0.0),)
     metabolism: tuple = ((0.0, 1.0),)
     spirometry: Spirometry = NO_SPIROMETRY
 
     def __post_init__(self):
         object.__setattr__(self, "fio2", _check_steps("fio2", self.fio2, *FIO2_RANGE))
+        object.__setattr__(self, "fico2", _check_steps("fico2", self.fico2, *FICO2_RANGE))
         object.__setattr__(self, "metabolism",
                            _check_steps("metabolism", self.metabolism, 0.0, 20.0))
         if not (np.isfinite(self.duration) and self.duration > 0):
@@ -81,12 +107,23 @@ class Scenario:
     def _at(steps: tuple, t: np.ndarray) -> np.ndarray:
         starts = np.array([s[0] for s in steps])
         values = np.array([s[1] for s in steps])
-        idx = np.searchsorted(starts, t, side="right") - 1
-        return values[np.clip(idx, 0, None)]
+        idx = np.clip(np.searchsorted(starts, t, side="right") - 1, 0, None)
+        out = values[idx]
+        for j, s in enumerate(steps):            # ramps: from the value before to theirs
+            if len(s) == 3 and j > 0:
+                frac = (t - s[0]) / s[2]
+                sel = (idx == j) & (frac < 1.0)
+                out = np.where(sel, values[j - 1] + (values[j] - values[j - 1]) *
+                               np.clip(frac, 0.0, 1.0), out)
+        return out
 
     def fio2_at(self, t: np.ndarray) -> np.ndarray:
         """f_O2,m [1] at times t [s] (the first step also holds before its start)."""
         return self._at(self.fio2, np.asarray(t, dtype=float))
+
+    def fico2_at(self, t: np.ndarray) -> np.ndarray:
+        """f_CO2,m [1] at times t [s]."""
+        return self._at(self.fico2, np.asarray(t, dtype=float))
 
     def metabolism_at(self, t: np.ndarray) -> np.ndarray:
         return self._at(self.metabolism, np.asarray(t, dtype=float))
@@ -108,7 +145,7 @@ class Scenario:
                 if bad:
                     raise ValueError(f"scenario.spirometry: unknown key(s) {sorted(bad)}")
                 d["spirometry"] = Spirometry(**{k: float(v) for k, v in sp.items()})
-        for key in ("fio2", "metabolism"):
+        for key in ("fio2", "fico2", "metabolism"):
             if key in d and isinstance(d[key], (int, float)):
                 d[key] = ((0.0, float(d[key])),)
         return cls(**d)
@@ -116,6 +153,7 @@ class Scenario:
     def to_dict(self) -> dict:
         return {"name": self.name, "duration": self.duration,
                 "fio2": [list(s) for s in self.fio2],
+                "fico2": [list(s) for s in self.fico2],
                 "metabolism": [list(s) for s in self.metabolism],
                 "spirometry": (dict(self.spirometry._asdict())
                                if self.spirometry.enabled else None)}
@@ -125,6 +163,20 @@ def hypoxia_steps(levels=(0.21, 0.18, 0.16, 0.14, 0.12, 0.10), step: float = 300
     """The Dripps hypoxia protocol of MODEL_SPEC §13: each level held ``step`` seconds."""
     return Scenario(name="hypoxia", duration=step * len(levels),
                     fio2=tuple((i * step, f) for i, f in enumerate(levels)))
+
+
+def hypercapnia_steps(levels=(0.0, 0.02, 0.04, 0.05, 0.06, 0.07), step: float = 480.0,
+                      recovery: float = 300.0, air_o2: float = 0.21) -> Scenario:
+    """Steady-state CO2 inhalation: each inspired CO2 fraction of ``levels`` held ``step``
+    seconds, then ``recovery`` s of air. The CO2 is added to air, so it dilutes the O2:
+    f_O2,m = air_o2 (1 - f_CO2,m)."""
+    fio2, fico2 = [], []
+    for i, f in enumerate(levels):
+        t = i * (step + recovery)
+        fico2 += [(t, f), (t + step, 0.0)]
+        fio2 += [(t, air_o2 * (1.0 - f)), (t + step, air_o2)]
+    return Scenario(name="hypercapnia", duration=len(levels) * (step + recovery),
+                    fio2=tuple(fio2), fico2=tuple(fico2))
 
 
 def spirometry_test(duration: float = 70.0, **kw) -> Scenario:

@@ -1,10 +1,11 @@
 """The drive node: validated measurements in place of simulated inputs (config ``drive:``).
 
-- ``drive.fio2: measured``: each valid FiO2 of ``measured/inspired_o2`` is republished on
-  ``drive/fio2`` (copd_twin_msgs/InspiredOxygen, validated, canonical fraction; transient
-  local, so a restarted process gets the settings in force) for the process node
-  (``drive_fio2: true``), which turns the settings into its scenario
-  (:class:`copd_twin.streams.drive.MeasuredFiO2`).
+- ``drive.fio2: measured`` (``drive.fico2: measured``): each valid FiO2 of
+  ``measured/inspired_o2`` (FiCO2 of ``measured/inspired_co2``) is republished on ``drive/fio2``
+  (``drive/fico2``): the same message type, validated, canonical fraction; transient local, so a
+  restarted process gets the value in force. The process node (``drive_fio2: true``,
+  ``drive_fico2: true``) turns the values into its scenario
+  (:class:`copd_twin.streams.drive.MeasuredSetting`).
 - ``drive.arterial_gases: measured``: the node sits between the process and the sensor: it reads
   ``blood_gases``, replaces the arterial PaO2, PaCO2, HCO3- by the valid values of
   ``measured/blood_gas`` where they hold (:class:`copd_twin.streams.drive.GasOverride`) and
@@ -21,7 +22,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from copd_twin_msgs.msg import ArterialBloodGas, BloodGases, InspiredOxygen
+from copd_twin_msgs.msg import (
+    ArterialBloodGas,
+    BloodGases,
+    InspiredCarbonDioxide,
+    InspiredOxygen,
+)
 
 from ..measures.catalogue import with_overrides
 from ..model.config import ConfigError
@@ -29,7 +35,7 @@ from ..streams.alerts import load_config
 from ..streams.drive import GAS_FIELDS, GasOverride
 from ..streams.readings import check_reading
 from ..streams.spec import DEVICES
-from ..streams.topics import DRIVE_FIO2_TOPIC, DRIVEN_GASES_TOPIC
+from ..streams.topics import DRIVE_FICO2_TOPIC, DRIVE_FIO2_TOPIC, DRIVEN_GASES_TOPIC
 from ..streams.validate import Validator
 from . import stream_codec as codec
 from .parameters import declare_string
@@ -50,15 +56,23 @@ class DriveNode(TwinNode):
         drive = cfg["drive"]
         self.validator = Validator(with_overrides(cfg["zero_means_missing"]))
         self.fio2_mode = drive.get("fio2", "scenario")
+        self.fico2_mode = drive.get("fico2", "scenario")
         self.gas_mode = drive.get("arterial_gases", "simulated")
         self.override = GasOverride(float(drive.get("max_hold", 3600.0)))
         self.forwarded = 0
         self.replaced = 0
-        if self.fio2_mode == "measured":
-            self.fio2_pub = self.create_publisher(InspiredOxygen, DRIVE_FIO2_TOPIC,
-                                                  codec.QOS_SETTING)
-            self.create_subscription(InspiredOxygen, DEVICES["inspired_o2"].topic,
-                                     self.on_fio2, qos_in)
+        self.setting_pubs = {}
+        for field, device, msg_type, topic, mode in (
+                ("fio2", "inspired_o2", InspiredOxygen, DRIVE_FIO2_TOPIC, self.fio2_mode),
+                ("fico2", "inspired_co2", InspiredCarbonDioxide, DRIVE_FICO2_TOPIC,
+                 self.fico2_mode)):
+            if mode != "measured":
+                continue
+            self.setting_pubs[field] = self.create_publisher(msg_type, topic, codec.QOS_SETTING)
+            self.create_subscription(
+                msg_type, DEVICES[device].topic,
+                lambda msg, f=field, d=device, m=msg_type: self.on_setting(f, d, m, msg),
+                qos_in)
         if self.gas_mode == "measured":
             self.gas_pub = self.data_publisher(BloodGases, DRIVEN_GASES_TOPIC)
             self.create_subscription(ArterialBloodGas, DEVICES["blood_gas"].topic,
@@ -66,19 +80,20 @@ class DriveNode(TwinNode):
             self.create_subscription(BloodGases, "blood_gases", self.on_gases, QOS_LOOP)
         self.follow_coordinator()
         self.publish_status()
-        self.get_logger().info(f"drive: fio2 {self.fio2_mode}, arterial gases {self.gas_mode}")
+        self.get_logger().info(f"drive: fio2 {self.fio2_mode}, fico2 {self.fico2_mode}, "
+                               f"arterial gases {self.gas_mode}")
 
     def now(self) -> float | None:
         ns = self.get_clock().now().nanoseconds
         return ns * 1e-9 if ns > 0 else None
 
     @guarded
-    def on_fio2(self, msg: InspiredOxygen) -> None:
-        r = check_reading(self.validator, codec.msg_to_reading("inspired_o2", msg), self.now())
-        v = r.values.get("fio2", math.nan)
+    def on_setting(self, field: str, device: str, msg_type, msg) -> None:
+        """A device's inspired-gas value: validated, republished for the process."""
+        r = check_reading(self.validator, codec.msg_to_reading(device, msg), self.now())
+        v = r.values.get(field, math.nan)
         if math.isfinite(v):
-            out = InspiredOxygen(header=msg.header, fio2=v)
-            self.fio2_pub.publish(out)
+            self.setting_pubs[field].publish(msg_type(header=msg.header, **{field: v}))
 
     @guarded
     def on_blood_gas(self, msg: ArterialBloodGas) -> None:

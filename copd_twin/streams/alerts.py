@@ -98,8 +98,9 @@ def load_config(path: str | Path | None = None) -> dict:
         if s not in SIGNALS or not isinstance(v, bool):
             raise ConfigError(f"{where}: zero_means_missing.{s}: a known signal and true/false")
     drive = dict(base.get("drive") or {})
-    if drive.get("fio2", "scenario") not in ("scenario", "measured"):
-        raise ConfigError(f"{where}: drive.fio2: scenario or measured")
+    for key in ("fio2", "fico2"):
+        if drive.get(key, "scenario") not in ("scenario", "measured"):
+            raise ConfigError(f"{where}: drive.{key}: scenario or measured")
     if drive.get("arterial_gases", "simulated") not in ("simulated", "measured"):
         raise ConfigError(f"{where}: drive.arterial_gases: simulated or measured")
     if "max_hold" in drive and not _positive(drive["max_hold"]):

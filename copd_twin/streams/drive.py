@@ -1,11 +1,12 @@
 """Drive: a validated measurement replaces the simulated input of a block.
 
-Two inputs can be driven, each selected in ``config/streams.yaml`` (``drive:``):
+Three inputs can be driven, each selected in ``config/streams.yaml`` (``drive:``):
 
-- ``fio2: measured`` -- the inspired O2 fraction of the process block comes from the device
-  setting (``measured/inspired_o2``) instead of the scenario: :class:`MeasuredFiO2` turns the
-  settings received so far into the scenario the process advances with (a setting holds until
-  the next one; before the first, the scenario's own steps apply).
+- ``fio2: measured`` / ``fico2: measured`` -- the inspired O2 (CO2) fraction of the process block
+  comes from the device (``measured/inspired_o2``, ``measured/inspired_co2``) instead of the
+  scenario: :class:`MeasuredSetting` turns the values received so far into the scenario the
+  process advances with (a value holds until the next one; before the first, the scenario's own
+  steps apply).
 - ``arterial_gases: measured`` -- the sensor block receives the measured arterial gases
   (``measured/blood_gas``: PaO2, PaCO2, HCO3-) in place of the process's: :class:`GasOverride`
   rewrites the ``blood_gases`` window the process sends (sample-and-hold from each sample's
@@ -63,21 +64,25 @@ class HeldSeries:
         return len(self.t)
 
 
-class MeasuredFiO2:
-    """Measured FiO2 settings as the process's scenario (process node, ``drive.fio2``).
+class MeasuredSetting:
+    """Measured values of a scenario input (``fio2`` or ``fico2``) as the process's scenario
+    (process node, ``drive.fio2`` / ``drive.fico2``).
 
     Before advancing window k the process node sets
-    ``block.scenario = fio2.scenario_for(base_scenario)``.
+    ``block.scenario = setting.scenario_for(base_scenario, t_k)``.
     """
 
-    def __init__(self):
+    def __init__(self, field: str = "fio2"):
+        if field not in ("fio2", "fico2"):
+            raise ValueError(f"a driven setting is fio2 or fico2, not {field!r}")
+        self.field = field
         self.settings = HeldSeries()
 
-    def add(self, t: float, fio2: float) -> None:
-        self.settings.add(t, fio2)
+    def add(self, t: float, value: float) -> None:
+        self.settings.add(t, value)
 
     def scenario_for(self, base: Scenario, t_from: float = -math.inf) -> Scenario:
-        """``base`` with its FiO2 steps replaced by the settings from the first one on.
+        """``base`` with its steps of the field replaced by the settings from the first one on.
 
         Settings before ``t_from`` collapse into the one in force at ``t_from``.
         """
@@ -85,10 +90,11 @@ class MeasuredFiO2:
         if not len(s):
             return base
         first = s.t[0]
-        steps = [st for st in base.fio2 if st[0] < first] if t_from < first else []
+        own = getattr(base, self.field)
+        steps = [st for st in own if st[0] < first] if t_from < first else []
         i0 = max(0, bisect.bisect_right(s.t, t_from) - 1)
         steps += list(zip(s.t[i0:], s.v[i0:]))
-        return dataclasses.replace(base, fio2=tuple(steps))
+        return dataclasses.replace(base, **{self.field: tuple(steps)})
 
 
 # blood_gases field -> (ArterialBloodGas field, factor to the twin's unit)

@@ -15,7 +15,7 @@ hco3               the arterial bicarbonate of blood_gases, in mmol/L
 ph                 -log10 of the [H+] that puts that bicarbonate in equilibrium with p_CO2,Sa
                    (the model's own chemistry, gas_laws.hco3_equilibrium solved for h)
 p_pa               the waveform P_pa(t)
-fio2               the inspired O2 fraction the process used
+fio2, fico2        the inspired O2 and CO2 fractions the process used
 fev1, fvc,         the twin's own forced manoeuvre with its parameters (``spirometry``, from
 fev1_fvc           :func:`~copd_twin.measures.simulated_spirometry`): a property of the
                    patient model, not of time (NaN without it)
@@ -38,12 +38,13 @@ from ..model.params import Blood
 
 # block -> monitor series the predictions need (names of copd_twin.model.<block>.MONITORS)
 SERIES = {
-    "process": ("p_O2_Sa", "p_CO2_Sa", "p_CO2_al", "airflow", "V_A", "P_pa", "f_O2_m", "SaO2"),
+    "process": ("p_O2_Sa", "p_CO2_Sa", "p_CO2_al", "airflow", "V_A", "P_pa", "f_O2_m", "SaO2",
+                "f_CO2_m"),
     "actuator": ("heart_rate",),
     "blood_gases": ("hco3_sa",),
 }
 PREDICTABLE = ("spo2", "pulse_rate", "heart_rate", "etco2", "respiratory_rate", "co2", "flow",
-               "volume", "pao2", "paco2", "hco3", "ph", "p_pa", "p_pa_mean", "fio2",
+               "volume", "pao2", "paco2", "hco3", "ph", "p_pa", "p_pa_mean", "fio2", "fico2",
                "minute_ventilation")
 # the blocks whose windows a prediction comes from (default: the process)
 SOURCE = {"pulse_rate": ("actuator",), "heart_rate": ("actuator",), "hco3": ("blood_gases",),
@@ -170,7 +171,7 @@ class TwinPredictor:
         if signal in POINT:
             block, series = POINT[signal]
             return self.windows[block].at(series, t)
-        simple = {"flow": "airflow", "p_pa": "P_pa", "fio2": "f_O2_m"}
+        simple = {"flow": "airflow", "p_pa": "P_pa", "fio2": "f_O2_m", "fico2": "f_CO2_m"}
         if signal in simple:
             return p.at(simple[signal], t)
         if signal in BREATH_SIGNALS:

@@ -35,6 +35,7 @@ DEVICES = {d.name: d for d in (
            (("pressure", "p_pa"),)),
     Device("heart_rate", "HeartRate", (("heart_rate", "heart_rate"),)),
     Device("inspired_o2", "InspiredOxygen", (("fio2", "fio2"),)),
+    Device("inspired_co2", "InspiredCarbonDioxide", (("fico2", "fico2"),)),
 )}
 
 # signal -> (device, field) (a derived signal, fev1_fvc, has none)

@@ -10,9 +10,11 @@ measured/blood_gas                 ArterialBloodGas                     devices,
 measured/pulmonary_artery_pressure PulmonaryArteryPressure              devices, replay
 measured/heart_rate                HeartRate                            devices, replay
 measured/inspired_o2               InspiredOxygen                       devices, replay
+measured/inspired_co2              InspiredCarbonDioxide                devices, replay
 observer/<signal>                  Observation                          observer
 alerts                             Alert                                observer
 drive/fio2                         InspiredOxygen (validated)           drive (fio2: measured)
+drive/fico2                        InspiredCarbonDioxide (validated)    drive (fico2: measured)
 blood_gases_driven                 BloodGases (measured arterial part)  drive (arterial_gases)
 diagnostics                        diagnostic_msgs/DiagnosticArray      observer, drive, replay
 =================================  ===================================  ========================
@@ -30,6 +32,7 @@ from .spec import DEVICES, SIGNAL_DEVICE
 ALERTS_TOPIC = "alerts"
 OBSERVER_PREFIX = "observer"
 DRIVE_FIO2_TOPIC = "drive/fio2"
+DRIVE_FICO2_TOPIC = "drive/fico2"
 DRIVEN_GASES_TOPIC = "blood_gases_driven"
 DIAGNOSTICS_TOPIC = "diagnostics"
 
@@ -48,5 +51,5 @@ def stream_topics() -> list:
     out = [(d.topic, d.message) for d in DEVICES.values()]
     out += [(observation_topic(s), "Observation") for s in observed_signals()]
     out += [(ALERTS_TOPIC, "Alert"), (DRIVE_FIO2_TOPIC, "InspiredOxygen"),
-            (DRIVEN_GASES_TOPIC, "BloodGases")]
+            (DRIVE_FICO2_TOPIC, "InspiredCarbonDioxide"), (DRIVEN_GASES_TOPIC, "BloodGases")]
     return out

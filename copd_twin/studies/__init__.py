@@ -1,4 +1,5 @@
-"""Studies of the paper: TPSS, hypoxia, calibration, factorial design, and the full report.
+"""Studies of the paper: TPSS, hypoxia, calibration, factorial design, and the full report;
+and the CO2 response (hypercapnia), beside human data.
 
 ``copd-twin study NAME`` (see :mod:`copd_twin.studies.cli`). Layout:
 
@@ -7,14 +8,15 @@
 - :mod:`.runner` -- parallel execution (ProcessPoolExecutor) and the result cache;
 - :mod:`.statistics` -- two-level designs, main-effects OLS and t-tests;
 - :mod:`.report` -- Markdown / PNG / CSV / JSON output; :mod:`.targets` -- the paper's numbers;
-- one module per study (:mod:`.tpss`, :mod:`.hypoxia`, :mod:`.calibrate`, :mod:`.factorial`),
+- one module per study (:mod:`.tpss`, :mod:`.hypoxia`, :mod:`.hypercapnia`, :mod:`.calibrate`,
+  :mod:`.factorial`),
   each with ``tasks(protocol, options)``, ``summarize(...)``, ``text(summary)`` and
   ``render(summary, report)``, registered in :data:`STUDIES`.
 """
 
-from . import calibrate, factorial, hypoxia, tpss
+from . import calibrate, factorial, hypercapnia, hypoxia, tpss
 
-STUDIES = {m.NAME: m for m in (tpss, hypoxia, calibrate, factorial)}
+STUDIES = {m.NAME: m for m in (tpss, hypoxia, hypercapnia, calibrate, factorial)}
 
 __all__ = ["STUDIES", "add_study_parser"]
 

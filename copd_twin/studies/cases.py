@@ -21,7 +21,7 @@ from ..measures.tpss import tpss
 from ..measures.spirometry import spirometry
 from ..model.loop import ClosedLoop
 from ..model.params import Params
-from ..model.scenario import Scenario, hypoxia_steps, spirometry_test
+from ..model.scenario import Scenario, hypercapnia_steps, hypoxia_steps, spirometry_test
 
 
 @dataclasses.dataclass(frozen=True)
@@ -33,6 +33,10 @@ class Protocol:
     hypoxia_levels: tuple = (0.21, 0.18, 0.16, 0.14, 0.12, 0.10)
     hypoxia_step: float = 300.0        # s per level
     hypoxia_last: float = 200.0        # s, mean of the final 200 s of each level
+    hypercapnia_levels: tuple = (0.0, 0.02, 0.04, 0.05, 0.06, 0.07)   # inspired CO2 in air
+    hypercapnia_step: float = 480.0    # s per level ...
+    hypercapnia_recovery: float = 300.0  # s of air after each level
+    hypercapnia_last: float = 120.0    # s, mean of the final 120 s of each level
     factorial_duration: float = 1000.0  # s, the two runs of each factorial case
     factorial_last: float = 100.0      # s, mean of the last 100 s
     factorial_fio2: tuple = (0.21, 0.12)
@@ -45,7 +49,8 @@ class Protocol:
         """Shortened runs (a tenth or less) for CI and smoke tests; spirometry and the
         calibration criteria are kept as they are (they are short already)."""
         return cls(quick=True, tpss_duration=80.0, tpss_last=30.0, hypoxia_step=50.0,
-                   hypoxia_last=30.0, factorial_duration=60.0, factorial_last=20.0)
+                   hypoxia_last=30.0, factorial_duration=60.0, factorial_last=20.0,
+                   hypercapnia_step=60.0, hypercapnia_recovery=30.0, hypercapnia_last=20.0)
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
@@ -134,22 +139,30 @@ COURSE_SERIES = {"heart_rate_bpm": "actuator.heart_rate", "pao2_mmhg": "process.
 
 
 def measure_steps(params: Params, scenario: Scenario, step: float, last: float,
-                  bin_s: float = 5.0) -> dict:
-    """Stepped-FiO2 run: TPSS of the final ``last`` s of each ``step``-long level, and time
-    courses (``bin_s`` means of heart rate and gases; breath-by-breath rate and ventilation)."""
+                  bin_s: float = 5.0, recovery: float = 0.0) -> dict:
+    """Stepped inspired-gas run: TPSS of the final ``last`` s of each ``step``-long level (with
+    its inspired O2 and CO2 fractions), and time courses (``bin_s`` means of heart rate and
+    gases; breath-by-breath rate and ventilation). ``recovery`` > 0: each level is followed by
+    that long a recovery, whose final ``last`` s are the level's ``recovery`` statistics."""
     loop = ClosedLoop(params, scenario)
-    n_levels = int(round(scenario.duration / step))
+    n_levels = int(round(scenario.duration / (step + recovery)))
     levels, course = [], {k: [] for k in COURSE_SERIES}
     course["t_s"] = []
     r_p, flow = [], []
     dt = params.numerics.dt
     nb = int(round(bin_s / dt))
-    for i in range(n_levels):
-        chunk = loop.run(step)
+    for i in range(n_levels * (2 if recovery > 0 else 1)):
+        is_level = recovery <= 0 or i % 2 == 0
+        chunk = loop.run(step if is_level else recovery)
         stats = tpss(chunk, last=last)
-        stats["fio2"] = float(scenario.fio2_at(np.array([chunk.t[0]]))[0])
+        t0 = np.array([chunk.t[0]])
+        stats["fio2"] = float(scenario.fio2_at(t0)[0])
+        stats["fico2"] = float(scenario.fico2_at(t0)[0])
         stats["t_start_s"] = float(chunk.t[0])
-        levels.append(stats)
+        if is_level:
+            levels.append(stats)
+        else:
+            levels[-1]["recovery"] = stats
         m = (chunk.t.size // nb) * nb
         course["t_s"].extend((chunk.t[:m:nb] + 0.5 * bin_s).tolist())
         for name, key in COURSE_SERIES.items():
@@ -188,6 +201,14 @@ def spirometry_case(label: str, params: Params, protocol: Protocol) -> Case:
 def ppa_case(label: str, params: Params, protocol: Protocol) -> Case:
     return Case(label, params, Scenario(name="rest", duration=protocol.ph_duration),
                 "ppa", (("last", protocol.ph_last),))
+
+
+def hypercapnia_case(label: str, params: Params, protocol: Protocol) -> Case:
+    scenario = hypercapnia_steps(protocol.hypercapnia_levels, protocol.hypercapnia_step,
+                                 protocol.hypercapnia_recovery)
+    return Case(label, params, scenario, "steps",
+                (("last", protocol.hypercapnia_last), ("recovery", protocol.hypercapnia_recovery),
+                 ("step", protocol.hypercapnia_step)))
 
 
 def hypoxia_case(label: str, params: Params, protocol: Protocol) -> Case:

@@ -155,7 +155,7 @@ def cmd_study(args) -> int:
 def add_study_parser(subparsers):
     """Add ``study`` to an argparse sub-parsers object (of the ``copd-twin`` command)."""
     p = subparsers.add_parser(
-        "study", help="run a study of the paper (tpss, hypoxia, calibrate, factorial, all)",
+        "study", help="run a study (tpss, hypoxia, hypercapnia, calibrate, factorial, all)",
         description="Run a study of the paper in parallel, with cached results, and report "
         "it beside the paper's values. `all` writes a report folder (Markdown, PNG, CSV, JSON).")
     p.add_argument("name", choices=CHOICES, help="which study ('all': every one, and a report)")
@@ -170,7 +170,8 @@ def add_study_parser(subparsers):
     p.add_argument("--quick", action="store_true",
                    help="reduced study: runs a tenth as long or less (smoke test, CI)")
     p.add_argument("--preset", action="append", default=None,
-                   help="hypoxia: preset(s) to run (repeatable; default healthy)")
+                   help="hypoxia, hypercapnia: preset(s) to run (repeatable; default healthy, "
+                        "and copd-all for hypercapnia)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_study)
     return p

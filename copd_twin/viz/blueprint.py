@@ -146,6 +146,7 @@ def build_blueprint(live: bool = True, wave_window: float = WAVE_WINDOW,
            "sensor/sensed_gases/bicarbonate"),
         tr("Arterial transport delay [s]", "process/blood_gases/arterial_delay"),
         tr("Inspired O2 fraction [1]", "process/lungs/inspired_o2"),
+        tr("Inspired CO2 fraction [1]", "process/lungs/inspired_co2"),
         grid_columns=2, name="Blood gases")
     spirometry = rrb.Horizontal(
         flow_volume,

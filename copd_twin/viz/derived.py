@@ -1,7 +1,7 @@
 """Values the viz layer computes from the streamed windows (pure numpy, no rerun, no ROS).
 
-- :class:`BreathDetector`: breath by breath respiratory rate, tidal volume and minute
-  ventilation from the lung volume V_A and the airflow (+ into the lungs);
+- :class:`BreathTrend`: breath by breath respiratory rate, tidal volume and minute
+  ventilation (:mod:`copd_twin.measures.vitals` over one breath);
 - :class:`FlowVolume`: flow-volume loop (spirogram) points, tidal and forced, and the results
   of the forced manoeuvre (:class:`copd_twin.measures.spirometry.ForcedManoeuvre`);
 
@@ -15,14 +15,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..measures.breaths import onsets_after
 from ..measures.spirometry import END_OF_TEST, FEV_TIME, ForcedManoeuvre
+from ..measures.vitals import BreathLog
 from ..model.actuator import BOOST, FORCED, IDLE, RESIDUAL
-
-# Breath detection
-Q_EXPIRE = 0.01          # L/s, airflow below -Q_EXPIRE counts as an expiration
-MIN_BREATH = 1.0         # s, shortest breath accepted (60 breaths/min)
-
 
 class Breath(NamedTuple):
     t: float             # s, onset of the next breath (end of this one)
@@ -32,40 +27,22 @@ class Breath(NamedTuple):
     minute_ventilation: float  # L/min
 
 
-class BreathDetector:
-    """Breaths from onsets of inspiratory airflow (airflow crossing zero upwards after an
-    expiration, at least :data:`MIN_BREATH` after the previous onset)."""
+class BreathTrend:
+    """The twin's breath-by-breath rate, tidal volume and minute ventilation: the signals of
+    :mod:`copd_twin.measures.vitals` over one breath, from the process windows."""
 
     def __init__(self):
-        self.t_onset = None      # time of the current breath's onset
-        self.v_onset = 0.0
-        self.v_max = -np.inf     # largest V_A since the onset
-        self.expired = False     # an expiration seen since the onset
-        self.q_last = 0.0
+        self.log = BreathLog()
 
-    def update(self, t0: float, dt: float, v: np.ndarray, q: np.ndarray) -> list:
-        """Breaths completed in this window."""
-        v = np.asarray(v, dtype=float)
-        q = np.asarray(q, dtype=float)
-        done, a = [], 0
-        for i in onsets_after(self.q_last, q):
-            t = t0 + i * dt
-            seen = self.expired or bool((q[a:i] < -Q_EXPIRE).any())
-            if self.t_onset is not None and (t - self.t_onset < MIN_BREATH - 1e-9 or not seen):
-                continue
-            if self.t_onset is not None:
-                v_max = max(self.v_max, float(v[a:i + 1].max()))
-                period = t - self.t_onset
-                vt = max(0.0, v_max - self.v_onset)
-                rate = 60.0 / period
-                done.append(Breath(t, period, vt, rate, vt * rate))
-            self.t_onset, self.v_onset, self.v_max, self.expired, a = t, float(v[i]), -np.inf, \
-                False, int(i)
-        if self.t_onset is not None:
-            self.v_max = max(self.v_max, float(v[a:].max()))
-            self.expired = self.expired or bool((q[a:] < -Q_EXPIRE).any())
-        self.q_last = float(q[-1])
-        return done
+    def update(self, t0: float, dt: float, v, q, pco2=None) -> list:
+        """Breaths completed in this window (V_A [L], airflow [L/s], p_CO2,al [mmHg])."""
+        new = self.log.add(t0, dt, q, pco2, v)
+        b = self.log.last_breaths(new)
+        return [Breath(float(t), 60.0 / rate, float(vt), float(rate), float(ve))
+                for t, rate, vt, ve in zip(b["t"], b.get("respiratory_rate", ()),
+                                           b.get("tidal_volume", ()),
+                                           b.get("minute_ventilation", ()))
+                if np.isfinite(rate)]
 
 
 class FlowVolume:

@@ -32,7 +32,7 @@ import numpy as np
 import rerun as rr
 
 from . import entities as ent
-from .derived import BreathDetector, FlowVolume
+from .derived import BreathTrend, FlowVolume
 from .entities import CONTROL_LOOP, EVENTS, FLOW_VOLUME, TREND, Entity
 
 TIMELINE = "sim_time"
@@ -147,7 +147,7 @@ class TwinLogger:
         self._strides = {}             # (tier, dt) -> stride
         self._pending = {}             # window start step -> {source: (t0, dt, {name: array})}
         self._joined = set()           # sources seen by _join
-        self.breaths = BreathDetector()
+        self.breaths = BreathTrend()
         self.flow_volume = FlowVolume()
         self._last_breath = None
         self.windows = 0
@@ -330,7 +330,8 @@ class TwinLogger:
             self._row(ent.DERIVED[3].path, t_end, [means["P_sys"], means["P_map"], means["P_dia"]])
         if source == "process" and "V_A" in pos and "airflow" in pos:
             v, q = data[pos["V_A"]], data[pos["airflow"]]
-            for b in self.breaths.update(t0, dt, v, q):
+            pco2 = data[pos["p_CO2_al"]] if "p_CO2_al" in pos else None
+            for b in self.breaths.update(t0, dt, v, q, pco2):
                 if self._in_manoeuvre(b.t - b.period, b.t):
                     self.log_event(b.t, "twin", f"spirometry manoeuvre ({b.tidal_volume:.2f} L)"
                                                 f": not counted as a breath")
@@ -443,12 +444,19 @@ class TwinLogger:
             self.log_event(t, "twin", f"{node}: {state}")
 
     def log_scenario(self, scenario) -> None:
-        """The scenario's schedule (inspired O2, metabolism, spirometry) as events."""
-        for t, value in scenario.fio2:
-            self.log_event(t, "scenario", f"inspired O2 fraction F_IO2 = {value:g}")
-        for t, value in scenario.metabolism:
-            if t > 0 or value != 1.0:
-                self.log_event(t, "scenario", f"metabolism x {value:g}")
+        """The scenario's schedule (inspired O2 and CO2, metabolism, spirometry) as events."""
+        def ramp(step):
+            return f" (ramp over {step[2]:g} s)" if len(step) == 3 else ""
+        for step in scenario.fio2:
+            self.log_event(step[0], "scenario", f"inspired O2 fraction F_IO2 = {step[1]:g}"
+                                                f"{ramp(step)}")
+        for step in scenario.fico2:
+            if step[0] > 0 or step[1] != 0.0:
+                self.log_event(step[0], "scenario", f"inspired CO2 fraction F_ICO2 = "
+                                                    f"{step[1]:g}{ramp(step)}")
+        for step in scenario.metabolism:
+            if step[0] > 0 or step[1] != 1.0:
+                self.log_event(step[0], "scenario", f"metabolism x {step[1]:g}{ramp(step)}")
         sp = scenario.spirometry
         if sp.enabled:
             self.log_event(sp.t_request, "scenario", "spirometry requested (forced vital "
