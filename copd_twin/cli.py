@@ -74,9 +74,15 @@ def cmd_simulate(args) -> int:
         raise ConfigError(f"--last {args.last}: must be in (0, duration = {scenario.duration}]")
     update, close = _progress(scenario.duration, args.quiet)
     try:
-        trace = ClosedLoop(params, scenario).run(progress=update)
+        loop = ClosedLoop(params, scenario)
+        trace = loop.run(progress=update)
     finally:
         close()
+    clamped = loop.blocks["process"].clamped_lookups
+    if clamped:
+        print(f"copd-twin simulate: warning: {clamped} arterial delay look-up(s) ran past the "
+              f"{params.numerics.history:g} s transport-delay history (clamped to its oldest "
+              "sample; raise numerics.history)", file=sys.stderr)
     stats = tpss(trace, last=args.last)
     if args.out:
         _write_trace(trace, args.out, args.every)

@@ -337,6 +337,9 @@ def run_session(procs, tmp_path, name, source, replay_args, record=None):
     procs.wait_line(listener, "matched")
     replay = procs.start("-m", "copd_twin.nodes.replay_node", str(source), "--namespace", ns,
                          "--clock", "sim", "--wait", "90", *replay_args, name=f"{name} replay")
+    # the twin runs 8x real time: start it once the replay is ready to follow its clock, or a
+    # replay still loading on a busy machine would find its first readings too old
+    procs.wait_line(replay, "reads every measurement topic", 120)
     clock, nodes = start_twin(procs, ns, 90, extra=("observer",), mode="realtime", rate=8.0)
     for p, timeout in ((replay, 150), (clock, 120), *((n, 30) for n in nodes),
                        (observer, 30), (listener, 30)):

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import yaml
 
-from .params import BOUNDS, GROUPS, Params
+from .params import BOUNDS, GROUPS, Params, relation_errors
 from .scenario import Scenario
 
 
@@ -96,12 +96,18 @@ def apply_overrides(params: Params, overrides: dict, source: str = "overrides") 
                 value = tuple(_number(v, where) for v in value)
             else:
                 value = _number(value, where)
-                lo, hi = BOUNDS.get(group, {}).get(key, (-math.inf, math.inf))
-                if not lo <= value <= hi:
+                bound = BOUNDS.get(group, {}).get(key)
+                if bound is not None and not bound.admits(value):
+                    why = " (it divides: 0 is not a value)" if bound.open_lo and \
+                        value == bound.lo else ""
                     raise ConfigError(f"{where} = {value:g} is outside the allowed range "
-                                      f"[{lo:g}, {hi:g}]")
+                                      f"{bound.text()}{why}")
             changes.setdefault(group, {})[key] = value
-    return params.replace(**changes)
+    out = params.replace(**changes)
+    broken = relation_errors(out)
+    if broken:
+        raise ConfigError(f"{source}: {broken[0]}")
+    return out
 
 
 def preset_params(name: str) -> Params:

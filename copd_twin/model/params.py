@@ -254,22 +254,84 @@ class Params:
 
 GROUPS = {f.name: f.default.__class__ for f in dataclasses.fields(Params)}
 
-# Admissible ranges, checked on load. Fields not listed must be finite; fractions in [0, 1].
-_POSITIVE = (0.0, math.inf)
+class Bound(NamedTuple):
+    """Admissible range of one parameter: [lo, hi], or (lo, hi] when the value divides."""
+    lo: float
+    hi: float
+    open_lo: bool = False
+
+    def admits(self, v: float) -> bool:
+        return (v > self.lo if self.open_lo else v >= self.lo) and v <= self.hi
+
+    def text(self) -> str:
+        return f"{'(' if self.open_lo else '['}{self.lo:g}, {self.hi:g}]"
+
+
+# Admissible ranges, checked on every load and every runtime change (config.apply_overrides).
+# Fields not listed must be finite. GT0: strictly positive, because the kernels divide by it
+# (a 0 would end a run in a ZeroDivisionError); GE0: a rate, gain or volume that may vanish.
+GT0 = Bound(0.0, math.inf, True)
+GE0 = Bound(0.0, math.inf)
+UNIT = Bound(0.0, 1.0)
 BOUNDS = {
-    "lungs": {"R": _POSITIVE, "E_T": _POSITIVE, "V_D": _POSITIVE, "D_O2": _POSITIVE,
-              "D_CO2": _POSITIVE, "V_cap": _POSITIVE, "alpha": _POSITIVE, "P_m": _POSITIVE,
-              "p_w": _POSITIVE, "V_0": (-5.0, 5.0)},
-    "circulation": {k: _POSITIVE for k in Circulation._fields},
-    "transport": {k: _POSITIVE for k in Transport._fields},
-    "sensor": {k: _POSITIVE for k in Sensor._fields},
-    "heart_rate": {k: _POSITIVE for k in HeartRate._fields},
-    "muscle": {k: _POSITIVE for k in Muscle._fields},
-    "heart": {"E_D_l": _POSITIVE, "E_s_l": _POSITIVE, "E_D_r": _POSITIVE, "E_s_r": _POSITIVE,
-              "T_M_f": (0.0, 1.0), "T_R_f": (0.0, 1.0), "beat_latch": (0.0, 1.0),
-              "w_tau": _POSITIVE, "tau_max": (1.0, 10.0)},
-    "initial": {"f_O2_al": (0.0, 1.0), "f_CO2_al": (0.0, 1.0)},
-    "chemoreflex": {"open_loop": (0.0, 1.0), "F_max": _POSITIVE, "tau_g": _POSITIVE},
-    "numerics": {"dt": (1.0e-5, 0.01), "window": (1.0e-3, 10.0), "cv_substeps": (1.0, 100.0),
-                 "history": (30.0, 3600.0)},
+    "blood": {k: GT0 for k in Blood._fields},
+    "lungs": {"P_m": GT0, "p_w": GE0, "R": GT0, "alpha": GE0, "E_T": GT0,
+              "V_0": Bound(-5.0, 5.0), "V_D": GE0, "D_O2": GT0, "D_CO2": GT0, "V_cap": GT0},
+    "circulation": {**{k: GT0 for k in Circulation._fields}, "V_lv_d": GE0, "V_rv_d": GE0},
+    "transport": {"V_del_a": GT0, "V_del_v": GT0, "M_S_O2": GE0, "M_S_CO2": GE0,
+                  "V_B_O2": GT0, "V_B_CO2": GT0, "M_B_O2": GE0, "M_B_CO2": GE0, "q_min": GT0},
+    "cerebral_flow": {"CBF_0": GT0, "W": GT0, "f": GE0, "g": GT0, "s": GT0,
+                      "p_co2_min": GT0, "p_co2_max": GT0, "CBF_min": GT0},
+    "sensor": {k: GE0 for k in Sensor._fields},
+    "oscillator": {"g_NaP": GT0, "g_L": GT0, "sigma_mp": Bound(-1.0, -1e-6),
+                   "sigma_hp": Bound(1e-6, 1.0), "tau_hp": GT0},
+    "ramp": {"I_l": GT0, "eps": GT0, "Tr1": GE0, "Tr2": GE0, "Tr3": GE0, "Tr4": GE0},
+    "chemoreflex": {"p_co2_s0": Bound(10.0, 100.0), "co2_span": Bound(0.5, 40.0),
+                    "p_o2_a0": Bound(20.0, 700.0), "o2_k": GE0, "o2_asym": Bound(0.0, 90.0),
+                    "o2_ceiling": Bound(0.0, 700.0), "o2_additive": UNIT,
+                    "o2_gain": Bound(0.0, 10.0), "F_max": Bound(1.0, 100.0),
+                    "RR0": Bound(1.0, 60.0), "V_T0": Bound(0.05, 5.0), "beta": UNIT,
+                    "RR_min": GT0, "RR_max": GT0, "g_t_apnea": GT0,
+                    "tau_g": Bound(0.0, 600.0, True), "open_loop": UNIT, "g_t_fixed": GT0,
+                    "K_ctrl_fixed": GE0},
+    "heart_rate": {"CBF_f": Bound(0.0, 1.0, True), "H_c": GT0, "H_min": GT0, "H_max": GT0},
+    "muscle": {"k1": GT0, "k2": GE0, "k_p": GE0, "P_L0": GE0},
+    "heart": {"E_D_l": GT0, "E_s_l": GT0, "E_D_r": GT0, "E_s_r": GT0,
+              "T_M_f": Bound(0.0, 1.0, True), "T_R_f": Bound(0.0, 1.0, True),
+              "beat_latch": UNIT, "H_tau": GT0, "w_tau": GT0, "tau_max": Bound(1.0, 10.0)},
+    "initial": {"f_O2_al": UNIT, "f_CO2_al": UNIT, "p_O2_Sa": GT0, "p_CO2_Sa": GT0,
+                "p_O2_cap": GT0, "p_CO2_cap": GT0, "P_sa": GT0, "P_sv": GE0, "P_pa": GT0,
+                "P_pv": GE0, "V_lv": GT0, "V_rv": GT0, "q_init": GT0},
+    "numerics": {"dt": Bound(1.0e-5, 0.01), "window": Bound(1.0e-3, 10.0),
+                 "cv_substeps": Bound(1.0, 100.0), "history": Bound(30.0, 3600.0)},
 }
+
+
+def relation_errors(p: Params) -> list:
+    """Rules between parameters the kernels rely on: one line per broken rule."""
+    out = []
+
+    def need(ok: bool, text: str):
+        if not ok:
+            out.append(text)
+    c, h, cf, hr = p.chemoreflex, p.heart, p.cerebral_flow, p.heart_rate
+    need(c.RR_min < c.RR_max, f"chemoreflex.RR_min {c.RR_min:g} must be below RR_max "
+                              f"{c.RR_max:g}")
+    need(c.o2_asym < c.o2_ceiling, f"chemoreflex.o2_asym {c.o2_asym:g} must be below "
+                                   f"o2_ceiling {c.o2_ceiling:g}")
+    need(hr.H_min < hr.H_max, f"heart_rate.H_min {hr.H_min:g} must be below H_max {hr.H_max:g}")
+    need(h.T_M_f + h.T_R_f <= 1.0, f"heart.T_M_f + T_R_f = {h.T_M_f + h.T_R_f:g} must not "
+                                   "exceed 1 (contraction and relaxation within one beat)")
+    need(cf.p_co2_min < cf.p_co2_max, f"cerebral_flow.p_co2_min {cf.p_co2_min:g} must be below "
+                                      f"p_co2_max {cf.p_co2_max:g}")
+    t = p.plant_tables
+    n = len(t.g_t)
+    need(all(len(x) == n for x in (t.rr, t.vt_a, t.vt_c)),
+         "plant_tables: g_t, rr, vt_a and vt_c must have the same length")
+    if all(len(x) == n for x in (t.rr, t.vt_a, t.vt_c)):
+        need(n >= 2 and all(b > a for a, b in zip(t.g_t, t.g_t[1:])),
+             "plant_tables.g_t must increase strictly (it is interpolated)")
+        need(all(b > a for a, b in zip(t.rr, t.rr[1:])) and t.rr[0] > 0,
+             "plant_tables.rr must be positive and increase strictly (it is inverted)")
+        need(all(a > 0 for a in t.vt_a), "plant_tables.vt_a must be positive (V_T / vt_a)")
+    return out

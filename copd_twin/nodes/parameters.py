@@ -103,7 +103,7 @@ def declare(node, name: str, default, description: str, ptype: int, bounds=None,
         raise ConfigError(f"parameter {name}: expected {kind}, got "
                           f"{_override_text(node, name)}") from None
     except InvalidParameterValueException:
-        lo, hi = bounds if bounds else (-math.inf, math.inf)
+        lo, hi = (bounds[0], bounds[1]) if bounds else (-math.inf, math.inf)
         raise ConfigError(f"parameter {name} = {_override_text(node, name)} is outside the "
                           f"allowed range [{lo:g}, {hi:g}]") from None
 

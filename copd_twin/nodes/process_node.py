@@ -30,6 +30,7 @@ DRIVEN = {"fio2": (InspiredOxygen, DRIVE_FIO2_TOPIC, check_fio2, "inspired O2"),
 class ProcessNode(BlockNode):
     def __init__(self):
         super().__init__(Process)
+        self._clamped_seen = 0            # delay look-ups past the history, reported so far
         self.driven = {}                  # field -> MeasuredSetting
         for field, (msg_type, topic, _check, what) in DRIVEN.items():
             if declare(self, f"drive_{field}", False, f"{what} from {topic} (the drive node) "
@@ -60,11 +61,26 @@ class ProcessNode(BlockNode):
                                f"window {self.k}: in force from {max(t, self.k * window):.3f} s")
 
     def before_advance(self, k: int) -> None:
+        self.check_delay_history(k)
         scenario = self.scenario
         for setting in self.driven.values():
             scenario = setting.scenario_for(scenario, k * self.window_ns * 1e-9)
         if self.driven:
             self.block.scenario = scenario
+
+
+    def check_delay_history(self, k: int) -> None:
+        """Report arterial look-ups that ran past the transport-delay history (clamped to its
+        oldest sample by the kernel): never silent, though 0 in any run the history covers."""
+        n = self.block.clamped_lookups
+        if n < self._clamped_seen:                     # a retuned block counts afresh
+            self._clamped_seen = 0
+        if n > self._clamped_seen:
+            self.report("delay_history_exhausted",
+                        f"window {k}: {n - self._clamped_seen} arterial delay look-up(s) ran "
+                        f"past the {self.block.params.numerics.history:g} s history (clamped to "
+                        f"its oldest sample; raise numerics.history)")
+            self._clamped_seen = n
 
 
 def main(argv=None) -> int:

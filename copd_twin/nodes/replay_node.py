@@ -98,6 +98,8 @@ def _pace(node: ReplayNode, ex, args, stop) -> int:
     if not _spin_until(ex, node, lambda: node.matched(args.reader), args.wait, stop):
         log.warning(f"no matched '{args.reader or 'subscriber'}' on every measurement topic "
                     f"after {args.wait:g} s: publishing anyway")
+    else:
+        log.info(f"'{args.reader or 'a subscriber'}' reads every measurement topic")
     use_sim = args.clock != "wall"
     if use_sim:
         seen = _spin_until(ex, node, lambda: node.sim_now is not None, args.wait, stop)
