@@ -114,18 +114,20 @@ def test_quick_report_builds_and_rerun_is_instant(tmp_path, cache_dir, capsys, c
     text = capsys.readouterr().out
     assert "Beside the paper" in text and "Factorial" in text
     md = (out / "report.md").read_text()
-    for heading in ("Results beside the paper", "Steady state at rest", "Hypoxia",
+    for heading in ("Results beside the paper", "Steady state at rest", "Hypoxia", "Hypercapnia",
                     "COPD calibration", "Factorial study", "Timings"):
         assert heading in md
     assert "Quick mode" in md
     figures = sorted(p.name for p in (out / "figures").glob("*.png"))
     for name in ("calibration_vs_paper.png", "factorial_effects.png", "hypoxia_course_healthy.png",
-                 "hypoxia_levels_healthy.png", "tpss_presets.png", "timings.png"):
+                 "hypoxia_levels_healthy.png", "tpss_presets.png", "timings.png",
+                 "hypercapnia_response.png"):
         assert name in figures
         assert (out / "figures" / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
         assert f"figures/{name}" in md
     for name in ("paper_comparison", "tpss", "hypoxia_levels", "calibration",
-                 "factorial_cases", "factorial_effects", "timings"):
+                 "factorial_cases", "factorial_effects", "timings", "hypercapnia_levels",
+                 "hypercapnia_human", "hypercapnia_slope"):
         assert (out / "tables" / f"{name}.csv").stat().st_size > 0
     results = json.loads((out / "results.json").read_text())
     assert results["meta"]["quick"] is True
@@ -140,12 +142,20 @@ def test_quick_report_builds_and_rerun_is_instant(tmp_path, cache_dir, capsys, c
     assert ppa[0]["effect"] > 5.0 and ppa[0]["significant"]
     levels = results["studies"]["hypoxia"]["presets"]["healthy"]["levels"]
     assert [round(lv["fio2"], 2) for lv in levels] == [0.21, 0.18, 0.16, 0.14, 0.12, 0.10]
+    hyper = results["studies"]["hypercapnia"]
+    for name in ("healthy", "copd-all"):             # CO2 in air: the ventilation rises with it
+        lv = hyper["presets"][name]["levels"]
+        assert [round(x["fico2"], 2) for x in lv] == [0.0, 0.02, 0.04, 0.05, 0.06, 0.07]
+        assert all(b["minute_ventilation_l_min"] > a["minute_ventilation_l_min"]
+                   for a, b in zip(lv, lv[1:]))
+        assert lv[-1]["fio2"] == pytest.approx(0.21 * 0.93)
+    assert hyper["human"]["slope_l_min_mmhg"] == [1.28, 1.31]
     # the calibration of the full protocol came from the module's cache (quick leaves it)
     timings = {t["label"]: t for t in results["timings"]}
     assert timings["calibrate alpha"]["cached"]
     # a rerun finds everything in the cache
     t0 = time.perf_counter()
-    _, timings2, wall = run_studies(["tpss", "hypoxia", "calibrate", "factorial"],
+    _, timings2, wall = run_studies(["tpss", "hypoxia", "hypercapnia", "calibrate", "factorial"],
                                     Protocol.reduced(), jobs=2, cache_dir=cache_dir,
                                     progress=False)
     assert all(t.cached for t in timings2)
