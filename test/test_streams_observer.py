@@ -179,6 +179,12 @@ def test_predicted_alerts_and_missing_streams():
     assert first_missing.t == pytest.approx(6.0)     # the first tick (1 s) + 5 s
 
 
+def test_every_signal_predicted_each_window_has_an_observer_topic():
+    from copd_twin.streams.predict import PREDICTABLE
+    from copd_twin.streams.topics import observed_signals
+    assert set(PREDICTABLE) <= set(observed_signals())
+
+
 def test_the_twins_own_alerts_come_from_its_predictions():
     """The viewer's event log shows the observer's alerts: the twin's hypoxaemia under 12 % O2
     (config/streams.yaml twin_hypoxaemia: predicted SpO2 < 90 %) and, with no breath for

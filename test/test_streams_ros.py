@@ -344,6 +344,7 @@ def run_session(procs, tmp_path, name, source, replay_args, record=None):
     for p, timeout in ((replay, 150), (clock, 120), *((n, 30) for n in nodes),
                        (observer, 30), (listener, 30)):
         assert procs.wait(p, timeout) == 0, p.output[-3000:]
+    assert "[ERROR]" not in observer.output, observer.output[-3000:]   # no callback failed
     return json.loads(out.read_text())
 
 

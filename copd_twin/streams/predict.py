@@ -43,9 +43,10 @@ SERIES = {
     "actuator": ("heart_rate",),
     "blood_gases": ("hco3_sa",),
 }
+# the measured signals predicted every window (each has an observer topic); predict() also
+# answers the other vital signs of measures.vitals (minute_ventilation, tidal_volume)
 PREDICTABLE = ("spo2", "pulse_rate", "heart_rate", "etco2", "respiratory_rate", "co2", "flow",
-               "volume", "pao2", "paco2", "hco3", "ph", "p_pa", "p_pa_mean", "fio2", "fico2",
-               "minute_ventilation")
+               "volume", "pao2", "paco2", "hco3", "ph", "p_pa", "p_pa_mean", "fio2", "fico2")
 # the blocks whose windows a prediction comes from (default: the process)
 SOURCE = {"pulse_rate": ("actuator",), "heart_rate": ("actuator",), "hco3": ("blood_gases",),
           "ph": ("blood_gases", "process")}
