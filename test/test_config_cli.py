@@ -34,7 +34,7 @@ def test_presets_have_the_paper_values():
 
 @pytest.mark.parametrize("text, words", [
     ("lungs: {R: -1}", ["lungs.R", "-1", "range"]),
-    ("heart: {T_M_f: 1.5}", ["heart.T_M_f", "[0, 1]"]),
+    ("heart: {T_M_f: 1.5}", ["heart.T_M_f", "(0, 1]"]),
     ("lungs: {Rx: 1}", ["lungs.Rx", "not a parameter"]),
     ("lung: {R: 1}", ["unknown group 'lung'"]),
     ("lungs: {R: .nan}", ["lungs.R", "finite"]),

@@ -171,7 +171,7 @@ def test_launch_refuses_invalid_config_files_in_one_line(ros_env, venv_python, t
     expected = (
         [f'{tmp_path}/syntax.yaml: invalid YAML'],
         [f'{tmp_path}/key.yaml: lungs.Rx is not a parameter', 'known in lungs:', 'E_T'],
-        [f'{tmp_path}/value.yaml: lungs.R = -3 is outside the allowed range [0, inf]'],
+        [f'{tmp_path}/value.yaml: lungs.R = -3 is outside the allowed range (0, inf]'],
         [f'{tmp_path}/scen.yaml: scenario.duration must be positive'],
         ["unknown preset 'nope' (valid: ", 'healthy', 'emphysema'],
         ["unknown scenario 'nope' (valid: ", 'rest'],
