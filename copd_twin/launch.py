@@ -156,7 +156,8 @@ DRIVABLE = {"fio2": "measured", "fico2": "measured", "arterial_gases": "measured
 
 def drive_settings(args) -> dict | None:
     """``--drive``: {"config": streams YAML for the drive node (None: write ``yaml``),
-    "yaml": its text, "fio2": bool, "fico2": bool, "arterial_gases": bool}; None without ``--drive``."""
+    "yaml": its text, "fio2": bool, "fico2": bool, "arterial_gases": bool}; None without
+    ``--drive``."""
     from .streams.alerts import load_config
     if args.drive is None:
         return None

@@ -59,8 +59,8 @@ def test_runtime_changes_follow_the_same_rules():
 def test_simulate_refuses_such_a_file_in_one_line(tmp_path, text):
     f = tmp_path / "bad.yaml"
     f.write_text(text)
-    res = subprocess.run([str(Path(sys.executable).parent / "copd-twin"), "simulate", "--preset", str(f),
-                          "--duration", "5", "--quiet"], capture_output=True, text=True,
+    res = subprocess.run([str(Path(sys.executable).parent / "copd-twin"), "simulate", "--preset",
+                          str(f), "--duration", "5", "--quiet"], capture_output=True, text=True,
                          timeout=120)
     assert res.returncode == 2, res.stderr
     assert "Traceback" not in res.stderr and "ZeroDivisionError" not in res.stderr

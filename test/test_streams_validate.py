@@ -111,8 +111,9 @@ def test_zero_missing_can_be_overridden():
 
 
 def test_every_signal_has_a_device_or_is_derived_and_aliases_resolve():
-    for name, spec in SIGNALS.items():     # minute ventilation: the fit's files only
-        assert name in SIGNAL_DEVICE or name in ("fev1_fvc", "minute_ventilation")
+    for name, spec in SIGNALS.items():     # minute ventilation, tidal volume: the fit's files
+        assert name in SIGNAL_DEVICE or name in ("fev1_fvc", "minute_ventilation",
+                                                  "tidal_volume")
         assert spec.lo < spec.hi
         unit_factor(name, spec.unit)
     assert signal_for_name("SpO2") == "spo2" and signal_for_name(" hr ") == "heart_rate"

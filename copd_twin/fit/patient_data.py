@@ -66,6 +66,7 @@ VITAL_COLUMNS = {
     "pao2_mmhg": "pao2",
     "paco2_mmhg": "paco2",
     "minute_ventilation_l_min": "minute_ventilation",
+    "tidal_volume_l": "tidal_volume",
 }
 CANONICAL_COLUMN = {sig: col for col, sig in reversed(VITAL_COLUMNS.items())}   # the first
 

@@ -54,7 +54,8 @@ PARAMETERS = (
 )
 NAMES = tuple(p[0] for p in PARAMETERS)
 SE_FLOOR = {"spo2": 0.1, "etco2": 0.1, "respiratory_rate": 0.05, "heart_rate": 0.1,
-            "pulse_rate": 0.1, "p_pa_mean": 0.1, "pao2": 0.3, "paco2": 0.1, "minute_ventilation": 0.02}
+            "pulse_rate": 0.1, "p_pa_mean": 0.1, "pao2": 0.3, "paco2": 0.1,
+            "minute_ventilation": 0.02, "tidal_volume": 0.002}
 REL_STEP = 0.05         # finite-difference step, fraction of each parameter's scale
 
 

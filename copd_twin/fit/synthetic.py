@@ -35,7 +35,8 @@ from .vitals import joined, record
 LEAD_S = 30.0        # s of the warm-up recorded before a synthetic recording starts
 SPIRO_NOISE = {"volume": 0.02, "flow": 0.10, "static": 0.03}
 VITAL_NOISE = {"spo2": 1.0, "etco2": 1.5, "respiratory_rate": 1.0, "heart_rate": 2.0,
-               "pulse_rate": 2.0, "p_pa_mean": 1.5, "pao2": 3.0, "paco2": 1.5, "minute_ventilation": 0.3}
+               "pulse_rate": 2.0, "p_pa_mean": 1.5, "pao2": 3.0, "paco2": 1.5,
+               "minute_ventilation": 0.3, "tidal_volume": 0.03}
 
 
 def spirometry_recording(params: Params, kind: str = "volume-time", rate: float = 100.0,

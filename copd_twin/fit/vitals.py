@@ -10,7 +10,8 @@ from ..model.loop import Trace
 
 
 def record(loop, duration: float) -> Trace:
-    """Run ``loop`` for ``duration`` s recording only what :func:`copd_twin.measures.vitals.observe` needs.
+    """Run ``loop`` for ``duration`` s recording only what
+    :func:`copd_twin.measures.vitals.observe` needs.
 
     A full Trace of a 600 s run holds ~50 series x 600 000 samples (~250 MB); this keeps 7.
     """

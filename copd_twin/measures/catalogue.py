@@ -32,6 +32,7 @@ p_pa               mmHg    -10 .. 150    ok    (waveform)
 fio2               1       0.05 .. 1     miss  1 < v <= 100: percent, / 100
 fico2              1       0 .. 0.1      ok    (0 in air is real; mmHg / kPa at 760 mmHg)
 minute_ventilation L/min   0.5 .. 150    miss  (the fit's files; no device message has it)
+tidal_volume       L       0.05 .. 5     miss  20 < v <= 10000: ml, / 1000 (the fit's files)
 =================  ======  ============  ====  =========================================
 
 Time limits (per signal, seconds of the twin's clock): ``max_future`` ahead of the clock and
@@ -150,6 +151,7 @@ SIGNALS = {s.name: s for s in (
        "inspired CO2 fraction (a setting or an inspired reading: holds)",
        min_gap=np.inf, stale_after=np.inf),
     _S("minute_ventilation", "L/min", "ventilation", 0.5, 150.0, True, "minute ventilation"),
+    _S("tidal_volume", "L", "volume", 0.05, 5.0, True, "tidal volume", _ML),
 )}
 del _S
 
@@ -196,6 +198,7 @@ ALIASES = {
     "fio2": ("FiO2", "FIO2"),
     "fico2": ("FiCO2", "FICO2", "InCO2", "ICO2"),
     "minute_ventilation": ("VE", "MV", "MinVol"),
+    "tidal_volume": ("VT", "TV"),
 }
 _ALIAS_INDEX = {a.lower(): sig for sig, names in ALIASES.items() for a in names + (sig,)}
 

@@ -28,8 +28,8 @@ tidal_volume [L]      the volume inspired over those k breaths / k
 
 A value the run cannot give yet is NaN: etco2 before the first breath onset, the rate and the
 ventilation before the second. The viewer's breath-by-breath trends are the same signals
-over one breath (``breaths=1`` of :func:`per_breath`). Breath onsets are :func:`copd_twin.measures.breaths.onsets` of the
-airflow at the mouth.
+over one breath (``breaths=1`` of :func:`per_breath`). Breath onsets are
+:func:`copd_twin.measures.breaths.onsets` of the airflow at the mouth.
 """
 
 from __future__ import annotations

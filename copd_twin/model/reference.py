@@ -594,9 +594,9 @@ class Reference:
         rec = np.empty((N_REC, n_steps))
         t0 = time.perf_counter()
         h = reference_steps(self.system, self.m, n_steps, self.dt, self.y, self.d, self.xc,
-                            self.xa, fio2, fico2, met, p.ramp, p.chemoreflex, p.sensor, p.heart_rate,
-                            sc.spirometry, *self._tables, self.rtol, self.atol, self.h,
-                            self.ws, self.stats, self._io, self._mon_c, self._mon_a, rec)
+                            self.xa, fio2, fico2, met, p.ramp, p.chemoreflex, p.sensor,
+                            p.heart_rate, sc.spirometry, *self._tables, self.rtol, self.atol,
+                            self.h, self.ws, self.stats, self._io, self._mon_c, self._mon_a, rec)
         self.wall += time.perf_counter() - t0
         if h < 0.0:
             raise FloatingPointError(
