@@ -34,29 +34,27 @@ NO_SPIROMETRY = Spirometry(enabled=0.0)
 # steps, --fio2, the driven setting, a measured stream, a patient file): below 5 % O2 no one is
 # ventilated or monitored, above 100 % is not a fraction.
 FIO2_RANGE = (0.05, 1.0)
-
-
-def check_fio2(v: float, what: str = "fio2") -> float:
-    """``v`` as an inspired O2 fraction, or ValueError naming ``what`` and the range."""
-    lo, hi = FIO2_RANGE
-    if not (np.isfinite(v) and lo <= v <= hi):
-        raise ValueError(f"{what} {v!r}: an inspired O2 fraction in [{lo:g}, {hi:g}] "
-                         f"(0.21 is room air)")
-    return float(v)
-
-
 # The plausible range of an inspired CO2 fraction: 0 in air; CO2 challenges and rebreathing
 # stay below 10 % (7 % is the usual upper step of a CO2 response test).
 FICO2_RANGE = (0.0, 0.10)
 
 
+def _check_fraction(v: float, what: str, bounds: tuple, gas: str, example: str) -> float:
+    lo, hi = bounds
+    if not (np.isfinite(v) and lo <= v <= hi):
+        raise ValueError(f"{what} {v!r}: an inspired {gas} fraction in [{lo:g}, {hi:g}] "
+                         f"({example})")
+    return float(v)
+
+
+def check_fio2(v: float, what: str = "fio2") -> float:
+    """``v`` as an inspired O2 fraction, or ValueError naming ``what`` and the range."""
+    return _check_fraction(v, what, FIO2_RANGE, "O2", "0.21 is room air")
+
+
 def check_fico2(v: float, what: str = "fico2") -> float:
     """``v`` as an inspired CO2 fraction, or ValueError naming ``what`` and the range."""
-    lo, hi = FICO2_RANGE
-    if not (np.isfinite(v) and lo <= v <= hi):
-        raise ValueError(f"{what} {v!r}: an inspired CO2 fraction in [{lo:g}, {hi:g}] "
-                         f"(0 is air, 0.05 is 5 % CO2)")
-    return float(v)
+    return _check_fraction(v, what, FICO2_RANGE, "CO2", "0 is air, 0.05 is 5 % CO2")
 
 
 def _check_steps(name: str, steps, lo: float, hi: float) -> tuple:
