@@ -289,8 +289,13 @@ def test_launch_drive_fio2_from_the_device_setting(procs, tmp_path):
     got = re.search(r"drive/fio2 0.15 stamped ([\d.]+) s, received before window (\d+): "
                     r"in force from ([\d.]+) s", twin.output)
     assert got, twin.output[-3000:]
-    stamp, k_recv, told = float(got[1]), int(got[2]), float(got[3])
-    assert stamp == pytest.approx(t_set, abs=5e-4)
+    k_recv, told = int(got[2]), float(got[3])
+    # the exact stamp (the log and the device print it to the ms): the recorded drive/fio2
+    driven = [m for _, m in other[f"/{ns}/drive/fio2"]]
+    assert [m.fio2 for m in driven] == [0.15]
+    stamp = driven[0].header.stamp.sec + driven[0].header.stamp.nanosec * 1e-9
+    assert stamp == pytest.approx(t_set, abs=5e-4) and stamp == pytest.approx(float(got[1]),
+                                                                            abs=5e-4)
     dt = mon[0].window.sample_period
     if math.floor(stamp) >= k_recv:
         expected = math.ceil(stamp / dt - 1e-6) * dt         # the first sample at or after it
