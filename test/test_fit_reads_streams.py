@@ -74,3 +74,47 @@ def test_the_fit_cli_takes_the_map(tmp_path, capsys):
     code = main(["fit", "resting", str(export), "--map", str(REPO_ROOT / REPO_MAP), "--json"])
     err = capsys.readouterr().err
     assert code == 2 and "time_s" not in err and "no vital-sign column" not in err, err
+
+
+def _spirometer_export(path, unit_ml=False):
+    """The twin's forced manoeuvre as a spirometer streams it: time, flow (+ in), volume above
+    the end-expiratory level, 100 Hz, quiet breathing before and after."""
+    from copd_twin.model.loop import ClosedLoop
+    from copd_twin.model.scenario import spirometry_test
+    tr = ClosedLoop(scenario=spirometry_test()).run()
+    idx = np.arange(0, tr.t.size, 10)
+    v = tr["process.V_A"][idx] - np.min(tr["process.V_A"][: idx.size // 2])
+    scale = 1000.0 if unit_ml else 1.0
+    rows = ["t,Flow,Vol"] + [f"{t:.3f},{q:.5f},{x * scale:.5f}" for t, q, x in
+                             zip(tr.t[idx], tr["process.airflow"][idx], v)]
+    path.write_text("\n".join(rows) + "\n")
+    return tr
+
+
+def test_fit_spirometry_reads_a_spirometer_stream_as_replay_does(tmp_path):
+    """``copd-twin fit spirometry`` takes what ``replay`` takes: a spirometer's flow / volume
+    stream (columns named as the catalogue's aliases, or through a --map), cut into its forced
+    manoeuvre as the fit node does; FEV1 and FVC as the twin's own (measures.spirometry)."""
+    from copd_twin.fit.patient_data import read_spirometry
+    from copd_twin.measures.spirometry import spirometry
+    f = tmp_path / "spirometer.csv"
+    tr = _spirometer_export(f)
+    ref = spirometry(tr)
+    data = read_spirometry(f)
+    assert data.kind == "flow-volume"
+    m = data.metrics()
+    assert m["fvc_l"] == pytest.approx(ref["fvc_l"], rel=0.03)
+    assert m["fev1_l"] == pytest.approx(ref["fev1_l"], rel=0.03)
+    assert m["pefr_l_s"] == pytest.approx(ref["pefr_l_s"], rel=0.03)
+    g = tmp_path / "in_ml.csv"
+    _spirometer_export(g, unit_ml=True)
+    mapping = tmp_path / "map.yaml"
+    mapping.write_text("time: {column: t, unit: s}\ncolumns:\n  Flow: {signal: flow, unit: L/s}\n"
+                       "  Vol: {signal: volume, unit: ml}\n")
+    again = read_spirometry(g, mapping).metrics()
+    assert again["fvc_l"] == pytest.approx(m["fvc_l"], rel=1e-3)
+    quiet = tmp_path / "quiet.csv"
+    quiet.write_text("t,Flow\n" + "".join(f"{i / 100:.2f},{0.5 * np.sin(i / 50):.4f}\n"
+                                          for i in range(2000)))
+    with pytest.raises(DataError, match="no complete forced manoeuvre"):
+        read_spirometry(quiet)

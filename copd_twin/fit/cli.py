@@ -1,7 +1,7 @@
 """``copd-twin fit ...``: personalise the twin from measurements.
 
-    copd-twin fit spirometry FILE [--figure fit.png] [--json] [--save-params patient.yaml]
-    copd-twin fit resting FILE [--figure vitals.png] [--json] [--save-params patient.yaml]
+    copd-twin fit spirometry FILE [--map MAP.yaml] [--figure fit.png] [--json] [--save-params P]
+    copd-twin fit resting FILE [--map MAP.yaml] [--figure vitals.png] [--json] [--save-params P]
     copd-twin fit synthesize {spirometry,resting} OUT.csv [--set lungs.alpha=0.3 ...]
 
 File formats: :mod:`copd_twin.fit.patient_data`. ``add_fit_parser(subparsers)`` adds the ``fit``
@@ -57,7 +57,7 @@ def cmd_fit_spirometry(args) -> int:
     from .patient_data import read_spirometry
     from .spirometry import fit_spirometry
 
-    data = read_spirometry(args.file)
+    data = read_spirometry(args.file, args.map)
     base = load_params(args.preset)
     sig = {k: v for k, v in (("sigma_volume", args.sigma_volume), ("sigma_flow", args.sigma_flow),
                              ("sigma_static", args.sigma_static)) if v is not None}
@@ -162,6 +162,11 @@ def add_fit_parser(subparsers) -> argparse.ArgumentParser:
                               description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="fit_command", required=True)
 
+    def map_option(q):
+        q.add_argument("--map", default=None, metavar="MAP.yaml",
+                       help="read FILE as `copd-twin replay` does: CSV columns -> signals, "
+                            "units, time base (also a WFDB record or an MCAP without a map)")
+
     def common(q):
         q.add_argument("file", help="measurement CSV (formats: copd_twin/fit/patient_data.py)")
         q.add_argument("--preset", default=None,
@@ -182,13 +187,12 @@ def add_fit_parser(subparsers) -> argparse.ArgumentParser:
                    help="static lung volume error [L] (0.05)")
     q.add_argument("--profile", action="store_true",
                    help="also compute profile-likelihood intervals (slower)")
+    map_option(q)
     q.set_defaults(func=cmd_fit_spirometry)
 
     q = sub.add_parser("resting", help="fit R_pa and the controller gains to vital signs")
     common(q)
-    q.add_argument("--map", default=None, metavar="MAP.yaml",
-                   help="read FILE as `copd-twin replay` does: CSV columns -> signals, units, "
-                        "time base (also a WFDB record or an MCAP without a map)")
+    map_option(q)
     q.add_argument("--params", default=None,
                    help="comma-separated parameters to fit (default circulation.R_pa,"
                         "heart_rate.H_c,chemoreflex.co2_span,chemoreflex.o2_gain)")

@@ -34,8 +34,10 @@ challenge, supplemental O2) starts a new segment of the recording.
 
 Any other recording, one that ``copd-twin replay`` plays (a CSV with a ``--map``, a WFDB record,
 a rosbag2 MCAP of measurement messages), is read by the streams' reader with the same mapping
-and validated as a stream (:func:`vital_signs_from_recording`): a hospital export that replays
-also fits, with no rewriting.
+and validated as a stream: a hospital export that replays also fits, with no rewriting. Vital
+signs come from its scalar samples (:func:`vital_signs_from_recording`), a forced manoeuvre from
+a spirometer's flow / volume waveforms, cut out as the fit node does
+(:func:`spirometry_from_recording`).
 """
 
 from __future__ import annotations
@@ -219,7 +221,28 @@ class SpirometryData:
         return out
 
 
-def read_spirometry(path) -> SpirometryData:
+SPIRO_LAYOUTS = (("time_s", "lung_volume_l"), ("time_s", "volume_l"), ("volume_l", "flow_l_s"))
+
+
+def _own_spirometry_format(path) -> bool:
+    """A CSV in this module's spirometry format: the columns of one of its layouts."""
+    try:
+        names, _, _ = _read_csv(path)
+    except DataError:
+        return False
+    return any(all(c in names for c in layout) for layout in SPIRO_LAYOUTS)
+
+
+def read_spirometry(path, mapping=None) -> SpirometryData:
+    """A forced manoeuvre from ``path``: this module's CSV layouts, or (with a ``mapping`` or
+    in any other format) a spirometer's streamed flow / volume as ``copd-twin replay`` reads
+    it (:func:`spirometry_from_recording`)."""
+    if mapping is not None or not _own_spirometry_format(path):
+        from ..streams.sources import StreamError, load_recording
+        try:
+            return spirometry_from_recording(load_recording(path, mapping))
+        except StreamError as e:
+            raise DataError(str(e)) from None
     names, table, meta = _read_csv(path)
     col = {n: i for i, n in enumerate(names)}
     static = {k[:-2]: meta.get(k) for k in SPIRO_META}
@@ -236,6 +259,29 @@ def read_spirometry(path) -> SpirometryData:
                               flow=table[:, col["flow_l_s"]], **kw)
     raise DataError(f"{path}: header {','.join(names)} is not a spirometry layout; expected "
                     "time_s,volume_l or time_s,lung_volume_l or volume_l,flow_l_s")
+
+
+def spirometry_from_recording(rec) -> SpirometryData:
+    """The best forced manoeuvre (largest FEV1 + FVC, as ATS/ERS choose) that
+    :class:`~copd_twin.fit.streamed.ManoeuvreAssembler` finds in a recording's validated
+    spirometer waveforms (the fit node's path for ``measured/spirometry``)."""
+    from .streamed import ManoeuvreAssembler
+    assembler = ManoeuvreAssembler(keep_s=math.inf, source=str(rec.path))
+    cuts = []
+    for r in sorted((r for r in rec.readings if r.device == "spirometry"), key=lambda r: r.t):
+        result = any(math.isfinite(float(r.values.get(f, math.nan))) for f in ("fev1", "fvc"))
+        cuts += assembler.add(r.t, r.sample_period, r.values.get("flow"), r.values.get("volume"),
+                              result=result)
+    cuts += assembler.flush(math.inf)
+    if not cuts:
+        why = "; ".join(f"at {t:.1f} s: {w}" for t, w in assembler.rejected)
+        raise DataError(f"{rec.path}: no complete forced manoeuvre in its spirometer flow / "
+                        f"volume" + (f" ({why})" if why else ""))
+
+    def score(cut):
+        m = cut.data.metrics()
+        return m.get("fev1_l", 0.0) + m.get("fvc_l", 0.0)
+    return max(cuts, key=score).data
 
 
 def write_spirometry(data: SpirometryData, path, comment: str = "") -> None:
