@@ -224,20 +224,32 @@ class SpirometryData:
 SPIRO_LAYOUTS = (("time_s", "lung_volume_l"), ("time_s", "volume_l"), ("volume_l", "flow_l_s"))
 
 
-def _own_spirometry_format(path) -> bool:
-    """A CSV in this module's spirometry format: the columns of one of its layouts."""
+def _csv_header(path) -> list | None:
+    """The column names of a CSV (its first line that is not a comment), None if not a CSV."""
+    from ..streams.sources import StreamError, recording_kind
     try:
-        names, _, _ = _read_csv(path)
-    except DataError:
-        return False
-    return any(all(c in names for c in layout) for layout in SPIRO_LAYOUTS)
+        if recording_kind(Path(path)) != "csv":
+            return None
+    except StreamError:
+        pass                     # no suffix the streams know: a CSV or nothing
+    try:
+        with open(path, newline="") as f:
+            for line in f:
+                if line.strip() and not line.strip().startswith("#"):
+                    return [c.strip().lower() for c in next(csv.reader([line]))]
+    except OSError as e:
+        raise DataError(f"{path}: cannot read ({e.strerror})") from None
+    return []
 
 
 def read_spirometry(path, mapping=None) -> SpirometryData:
-    """A forced manoeuvre from ``path``: this module's CSV layouts, or (with a ``mapping`` or
-    in any other format) a spirometer's streamed flow / volume as ``copd-twin replay`` reads
-    it (:func:`spirometry_from_recording`)."""
-    if mapping is not None or not _own_spirometry_format(path):
+    """A forced manoeuvre from ``path``: this module's CSV layouts, or (with a ``mapping``, in
+    another format, or a CSV with a spirometer's flow / volume columns) the stream that
+    ``copd-twin replay`` reads (:func:`spirometry_from_recording`)."""
+    header = _csv_header(path) if mapping is None else None
+    own = header is not None and any(all(c in header for c in layout) for layout in SPIRO_LAYOUTS)
+    if not own and (header is None or any(signal_for_name(c) in ("flow", "volume")
+                                          for c in header)):
         from ..streams.sources import StreamError, load_recording
         try:
             return spirometry_from_recording(load_recording(path, mapping))
@@ -258,7 +270,8 @@ def read_spirometry(path, mapping=None) -> SpirometryData:
         return SpirometryData("flow-volume", volume=table[:, col["volume_l"]],
                               flow=table[:, col["flow_l_s"]], **kw)
     raise DataError(f"{path}: header {','.join(names)} is not a spirometry layout; expected "
-                    "time_s,volume_l or time_s,lung_volume_l or volume_l,flow_l_s")
+                    "time_s,volume_l or time_s,lung_volume_l or volume_l,flow_l_s, or a "
+                    "spirometer's flow / volume stream (columns such as Flow, Vol, or a --map)")
 
 
 def spirometry_from_recording(rec) -> SpirometryData:
