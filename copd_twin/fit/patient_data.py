@@ -392,17 +392,8 @@ def vital_signs_from_recording(rec) -> VitalSigns:
 
 def _own_format(path) -> bool:
     """A CSV in this module's vital-sign format: ``time_s`` first, known column names."""
-    from ..streams.sources import StreamError, recording_kind
-    try:
-        if recording_kind(Path(path)) != "csv":
-            return False
-    except StreamError:
-        pass                     # no suffix the streams know: this format or nothing
-    try:
-        names, _, _ = _read_csv(path)
-    except DataError:
-        return False
-    return names[:1] == ["time_s"] and any(vital_column_signal(n) for n in names)
+    header = _csv_header(path)
+    return bool(header) and header[0] == "time_s" and any(vital_column_signal(n) for n in header)
 
 
 def read_vital_signs(path, mapping=None) -> VitalSigns:
