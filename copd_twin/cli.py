@@ -57,6 +57,7 @@ def cmd_simulate(args) -> int:
     from .measures.tpss import TPSS_UNITS, tpss
     from .model.config import load_params, load_scenario
     from .model.loop import ClosedLoop
+    from .model.process import history_exhausted
     from .model.scenario import check_fico2, check_fio2
     import dataclasses
 
@@ -80,9 +81,8 @@ def cmd_simulate(args) -> int:
         close()
     clamped = loop.blocks["process"].clamped_lookups
     if clamped:
-        print(f"copd-twin simulate: warning: {clamped} arterial delay look-up(s) ran past the "
-              f"{params.numerics.history:g} s transport-delay history (clamped to its oldest "
-              "sample; raise numerics.history)", file=sys.stderr)
+        print("copd-twin simulate: warning: "
+              + history_exhausted(clamped, params.numerics.history), file=sys.stderr)
     stats = tpss(trace, last=args.last)
     if args.out:
         _write_trace(trace, args.out, args.every)

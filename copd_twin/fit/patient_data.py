@@ -282,9 +282,7 @@ def spirometry_from_recording(rec) -> SpirometryData:
     assembler = ManoeuvreAssembler(keep_s=math.inf, source=str(rec.path))
     cuts = []
     for r in sorted((r for r in rec.readings if r.device == "spirometry"), key=lambda r: r.t):
-        result = any(math.isfinite(float(r.values.get(f, math.nan))) for f in ("fev1", "fvc"))
-        cuts += assembler.add(r.t, r.sample_period, r.values.get("flow"), r.values.get("volume"),
-                              result=result)
+        cuts += assembler.add_reading(r)
     cuts += assembler.flush(math.inf)
     if not cuts:
         why = "; ".join(f"at {t:.1f} s: {w}" for t, w in assembler.rejected)

@@ -76,6 +76,13 @@ class ManoeuvreAssembler:
         self._trim()
         return done
 
+    def add_reading(self, r) -> list:
+        """A spirometry :class:`~copd_twin.streams.readings.Reading`: its flow / volume, and a
+        device result (FEV1 or FVC) that ends the manoeuvre; the manoeuvres completed by it."""
+        result = any(math.isfinite(float(r.values.get(f, math.nan))) for f in ("fev1", "fvc"))
+        return self.add(r.t, r.sample_period, r.values.get("flow"), r.values.get("volume"),
+                        result=result)
+
     def flush(self, now: float) -> list:
         """Complete a manoeuvre the stream went silent in (``now``: data time)."""
         if self.t_forced is not None and self.t and now - self.t[-1] >= self.gap_s:

@@ -181,15 +181,20 @@ class BreathLog:
         on = list(self.onsets)
         if not on or m <= 0:
             return {"t": np.array([])}
-        t_on, et, _, vin = (np.array(c) for c in zip(*on))
         n = np.arange(len(on) - min(m, len(on)), len(on)) + 1
-        return dict(per_breath(t_on, et, vin, n, breaths), t=t_on[n - 1])
+        t_on, values = _of_onsets(on, n, breaths)
+        return dict(values, t=t_on[n - 1])
 
     def at(self, signal: str, t: float) -> tuple:
         """(value, time of the last onset it is from) of a breath signal at t; NaN if none."""
         on = self.before(t)
         if not on:
             return np.nan, np.nan
-        t_on, et, _, vin = (np.array(c) for c in zip(*on))
-        value = per_breath(t_on, et, vin, np.array([len(on)]))[signal][0]
-        return float(value), float(t_on[-1])
+        t_on, values = _of_onsets(on, np.array([len(on)]))
+        return float(values[signal][0]), float(t_on[-1])
+
+
+def _of_onsets(on: list, n: np.ndarray, breaths: int = RR_BREATHS) -> tuple:
+    """(onset times, :func:`per_breath` at ``n``) of BreathLog entries (t, etco2, V_A, inspired)."""
+    t_on, et, _, vin = (np.array(c) for c in zip(*on))
+    return t_on, per_breath(t_on, et, vin, n, breaths)

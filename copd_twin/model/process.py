@@ -41,6 +41,12 @@ MONITORS = (
 N_MON = len(MONITORS)
 
 
+def history_exhausted(n: int, history: float) -> str:
+    """What ``n`` clamped arterial look-ups (``Process.clamped_lookups``) mean, in one line."""
+    return (f"{n} arterial delay look-up(s) ran past the {history:g} s transport-delay history "
+            "(clamped to its oldest sample; raise numerics.history)")
+
+
 @kernel
 def process_window(t0, dt, n, x, ring, meta, ahead, P_L, E_lv, E_rv, tau, fio2, fico2, met,
                    lp, bp, cp, tp, fp, n_sub, gases, mon, ws_q, ws_g, ws_f, ws_k1, ws_k2, ws_y1,

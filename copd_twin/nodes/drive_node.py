@@ -22,12 +22,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from copd_twin_msgs.msg import (
-    ArterialBloodGas,
-    BloodGases,
-    InspiredCarbonDioxide,
-    InspiredOxygen,
-)
+from copd_twin_msgs.msg import ArterialBloodGas, BloodGases
 
 from ..measures.catalogue import with_overrides
 from ..model.config import ConfigError
@@ -35,7 +30,7 @@ from ..streams.alerts import load_config
 from ..streams.drive import GAS_FIELDS, GasOverride
 from ..streams.readings import check_reading
 from ..streams.spec import DEVICES
-from ..streams.topics import DRIVE_FICO2_TOPIC, DRIVE_FIO2_TOPIC, DRIVEN_GASES_TOPIC
+from ..streams.topics import DRIVEN_GASES_TOPIC, DRIVEN_SETTINGS
 from ..streams.validate import Validator
 from . import stream_codec as codec
 from .parameters import declare_string
@@ -55,24 +50,19 @@ class DriveNode(TwinNode):
         cfg = load_config(path or None)
         drive = cfg["drive"]
         self.validator = Validator(with_overrides(cfg["zero_means_missing"]))
-        self.fio2_mode = drive.get("fio2", "scenario")
-        self.fico2_mode = drive.get("fico2", "scenario")
+        self.setting_modes = {f: drive.get(f, "scenario") for f in DRIVEN_SETTINGS}
         self.gas_mode = drive.get("arterial_gases", "simulated")
         self.override = GasOverride(float(drive.get("max_hold", 3600.0)))
         self.forwarded = 0
         self.replaced = 0
         self.setting_pubs = {}
-        for field, device, msg_type, topic, mode in (
-                ("fio2", "inspired_o2", InspiredOxygen, DRIVE_FIO2_TOPIC, self.fio2_mode),
-                ("fico2", "inspired_co2", InspiredCarbonDioxide, DRIVE_FICO2_TOPIC,
-                 self.fico2_mode)):
-            if mode != "measured":
+        for field, (device, topic) in DRIVEN_SETTINGS.items():
+            if self.setting_modes[field] != "measured":
                 continue
+            msg_type = codec.device_class(device)
             self.setting_pubs[field] = self.create_publisher(msg_type, topic, codec.QOS_SETTING)
-            self.create_subscription(
-                msg_type, DEVICES[device].topic,
-                lambda msg, f=field, d=device, m=msg_type: self.on_setting(f, d, m, msg),
-                qos_in)
+            self.create_subscription(msg_type, DEVICES[device].topic,
+                                     lambda msg, f=field: self.on_setting(f, msg), qos_in)
         if self.gas_mode == "measured":
             self.gas_pub = self.data_publisher(BloodGases, DRIVEN_GASES_TOPIC)
             self.create_subscription(ArterialBloodGas, DEVICES["blood_gas"].topic,
@@ -80,20 +70,21 @@ class DriveNode(TwinNode):
             self.create_subscription(BloodGases, "blood_gases", self.on_gases, QOS_LOOP)
         self.follow_coordinator()
         self.publish_status()
-        self.get_logger().info(f"drive: fio2 {self.fio2_mode}, fico2 {self.fico2_mode}, "
-                               f"arterial gases {self.gas_mode}")
+        modes = ", ".join(f"{f} {m}" for f, m in self.setting_modes.items())
+        self.get_logger().info(f"drive: {modes}, arterial gases {self.gas_mode}")
 
     def now(self) -> float | None:
         ns = self.get_clock().now().nanoseconds
         return ns * 1e-9 if ns > 0 else None
 
     @guarded
-    def on_setting(self, field: str, device: str, msg_type, msg) -> None:
+    def on_setting(self, field: str, msg) -> None:
         """A device's inspired-gas value: validated, republished for the process."""
+        device = DRIVEN_SETTINGS[field][0]
         r = check_reading(self.validator, codec.msg_to_reading(device, msg), self.now())
         v = r.values.get(field, math.nan)
         if math.isfinite(v):
-            self.setting_pubs[field].publish(msg_type(header=msg.header, **{field: v}))
+            self.setting_pubs[field].publish(type(msg)(header=msg.header, **{field: v}))
 
     @guarded
     def on_blood_gas(self, msg: ArterialBloodGas) -> None:

@@ -36,6 +36,7 @@ default the four blocks), ``qos`` (reliable | best_effort), ``log_file`` ('' = n
 from __future__ import annotations
 
 import concurrent.futures
+import dataclasses
 import json
 import math
 
@@ -163,10 +164,9 @@ class FitNode(Node):
             return
         wave = {f: np.where(plausible(s, r.values[f]), r.values[f], np.nan)
                 for f, s in DEVICES["spirometry"].waveforms if f in r.values}
-        result = any(math.isfinite(r.values.get(f, math.nan)) for f in ("fev1", "fvc"))
         n_before = len(self.manoeuvres.rejected)
-        self.cuts += self.manoeuvres.add(r.t, r.sample_period, wave.get("flow"),
-                                         wave.get("volume"), result=result)
+        plausible_only = dataclasses.replace(r, values={**r.values, **wave})
+        self.cuts += self.manoeuvres.add_reading(plausible_only)
         for t, why in self.manoeuvres.rejected[n_before:]:
             self.get_logger().warning(f"manoeuvre at {t:.1f} s not fitted: {why}")
         if any(len(w) for w in wave.values()):

@@ -10,21 +10,19 @@ values (transient local), so a restarted process gets the one in force.
 """
 
 
-from copd_twin_msgs.msg import InspiredCarbonDioxide, InspiredOxygen
 from rcl_interfaces.msg import ParameterType
 
-from ..model.process import Process
+from ..model.process import Process, history_exhausted
 from ..model.scenario import check_fico2, check_fio2
 from ..streams.drive import MeasuredSetting
-from ..streams.topics import DRIVE_FICO2_TOPIC, DRIVE_FIO2_TOPIC
+from ..streams.topics import DRIVEN_SETTINGS
 from . import stream_codec as codec
 from .block_node import BlockNode
 from .parameters import declare
 from .protocol import guarded, run_node
 
-# driven setting -> (message type, topic, check, what it is)
-DRIVEN = {"fio2": (InspiredOxygen, DRIVE_FIO2_TOPIC, check_fio2, "inspired O2"),
-          "fico2": (InspiredCarbonDioxide, DRIVE_FICO2_TOPIC, check_fico2, "inspired CO2")}
+# driven setting (streams.topics.DRIVEN_SETTINGS) -> (its check, what it is)
+CHECKS = {"fio2": (check_fio2, "inspired O2"), "fico2": (check_fico2, "inspired CO2")}
 
 
 class ProcessNode(BlockNode):
@@ -32,18 +30,19 @@ class ProcessNode(BlockNode):
         super().__init__(Process)
         self._clamped_seen = 0            # delay look-ups past the history, reported so far
         self.driven = {}                  # field -> MeasuredSetting
-        for field, (msg_type, topic, _check, what) in DRIVEN.items():
+        for field, (device, topic) in DRIVEN_SETTINGS.items():
+            what = CHECKS[field][1]
             if declare(self, f"drive_{field}", False, f"{what} from {topic} (the drive node) "
                        "instead of the scenario", ParameterType.PARAMETER_BOOL):
                 self.driven[field] = MeasuredSetting(field)
-                self.create_subscription(msg_type, topic,
+                self.create_subscription(codec.device_class(device), topic,
                                          lambda msg, f=field: self.on_setting(f, msg),
                                          codec.QOS_SETTING)
                 self.get_logger().info(f"{what} driven by '{self.resolve_topic_name(topic)}'")
 
     @guarded
     def on_setting(self, field: str, msg) -> None:
-        _type, topic, check, _what = DRIVEN[field]
+        topic, check = DRIVEN_SETTINGS[field][1], CHECKS[field][0]
         t = codec.from_time(msg.header.stamp)
         value = getattr(msg, field)
         try:
@@ -68,7 +67,6 @@ class ProcessNode(BlockNode):
         if self.driven:
             self.block.scenario = scenario
 
-
     def check_delay_history(self, k: int) -> None:
         """Report arterial look-ups that ran past the transport-delay history (clamped to its
         oldest sample by the kernel): never silent, though 0 in any run the history covers."""
@@ -76,10 +74,8 @@ class ProcessNode(BlockNode):
         if n < self._clamped_seen:                     # a retuned block counts afresh
             self._clamped_seen = 0
         if n > self._clamped_seen:
-            self.report("delay_history_exhausted",
-                        f"window {k}: {n - self._clamped_seen} arterial delay look-up(s) ran "
-                        f"past the {self.block.params.numerics.history:g} s history (clamped to "
-                        f"its oldest sample; raise numerics.history)")
+            self.report("delay_history_exhausted", f"window {k}: " + history_exhausted(
+                n - self._clamped_seen, self.block.params.numerics.history))
             self._clamped_seen = n
 
 

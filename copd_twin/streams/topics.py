@@ -33,6 +33,10 @@ ALERTS_TOPIC = "alerts"
 OBSERVER_PREFIX = "observer"
 DRIVE_FIO2_TOPIC = "drive/fio2"
 DRIVE_FICO2_TOPIC = "drive/fico2"
+# a scenario input the drive node can take from a device: field -> (device, topic for the
+# process); the drive topic carries the device's own message type
+DRIVEN_SETTINGS = {"fio2": ("inspired_o2", DRIVE_FIO2_TOPIC),
+                   "fico2": ("inspired_co2", DRIVE_FICO2_TOPIC)}
 DRIVEN_GASES_TOPIC = "blood_gases_driven"
 DIAGNOSTICS_TOPIC = "diagnostics"
 
@@ -50,6 +54,6 @@ def stream_topics() -> list:
     """(relative topic, copd_twin_msgs message name) of every stream topic, for recording."""
     out = [(d.topic, d.message) for d in DEVICES.values()]
     out += [(observation_topic(s), "Observation") for s in observed_signals()]
-    out += [(ALERTS_TOPIC, "Alert"), (DRIVE_FIO2_TOPIC, "InspiredOxygen"),
-            (DRIVE_FICO2_TOPIC, "InspiredCarbonDioxide"), (DRIVEN_GASES_TOPIC, "BloodGases")]
+    out += [(ALERTS_TOPIC, "Alert"), (DRIVEN_GASES_TOPIC, "BloodGases")]
+    out += [(topic, DEVICES[device].message) for device, topic in DRIVEN_SETTINGS.values()]
     return out
