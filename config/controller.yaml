@@ -25,14 +25,14 @@
     #   Tr3: 0.3
     #   Tr4: 0.001
     # chemoreflex:
-    #   p_co2_s0: 43.345  # mmHg, resting sensed CO2 (calibration.calibrate_rest)
-    #   co2_span: 9.14  # mmHg, p_CO2,s0 - B_s: CO2 threshold distance [CHOICE: twice
-    #   p_o2_a0: 87.05  # mmHg, resting arterial pO2 (calibration.calibrate_rest)
+    #   p_co2_s0: 43.366  # mmHg, resting sensed CO2 (calibration.calibrate_rest)
+    #   co2_span: 4.57  # mmHg, p_CO2,s0 - B_s: CO2 threshold distance (spec §7)
+    #   p_o2_a0: 87.056  # mmHg, resting arterial pO2 (calibration.calibrate_rest)
     #   o2_k: 210.0  # mmHg, Lloyd-Cunningham hypoxic constant (arterial domain)
-    #   o2_asym: 25.0  # mmHg, arterial pO2 asymptote of the hypoxic response
+    #   o2_asym: 15.0  # mmHg, arterial pO2 asymptote of the hypoxic response
     #   o2_ceiling: 100.0  # mmHg, no hypoxic drive above this arterial pO2
     #   o2_additive: 1.0  # 1 = hypoxic drive adds to the CO2 drive, 0 = multiplies it
-    #   o2_gain: 0.23  # 1, weight of the hypoxic drive [CHOICE: asymptote and weight
+    #   o2_gain: 0.45  # 1, weight of the hypoxic drive [CHOICE: asymptote and weight
     #   F_max: 10.0  # 1, cap on ventilatory demand
     #   RR0: 11.7  # 1/min, resting respiratory rate
     #   V_T0: 0.4615  # L, resting tidal volume
@@ -64,9 +64,9 @@
     #   p_co2_min: 25.0  # mmHg, hypocapnic plateau of CBF (polynomial valid from 20)
     #   p_co2_max: 60.0  # mmHg
     #   CBF_min: 100.0  # ml/min, floor (keeps H positive far outside the fit)
+    #   CBF_f: 0.175  # 1, brain's share of the delivered cardiac output (calibrate_rest)
     # heart_rate:
-    #   CBF_f: 0.15  # 1, fraction of cardiac output to the brain
-    #   H_c: 76.122  # ml, nominal stroke volume (calibrate_rest: H = 64 at rest)
+    #   H_c: 65.292  # ml, nominal stroke volume (calibrate_rest: the stroke volume at 64)
     #   H_min: 30.0  # beats/min
     #   H_max: 200.0  # beats/min
     # lungs:

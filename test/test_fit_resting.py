@@ -55,7 +55,8 @@ def test_a_hypoxic_challenge_informs_the_chemoreflex_gains():
     down (posterior sd well below the prior's), while room air alone does not."""
     phases = [PatientPhase(0.0, PATIENT), PatientPhase(240.0, PATIENT, 0.15)]
     data = vital_signs_recording(phases, duration=480.0, seed=6)
-    truth = np.array([0.30, 60.0, 9.14, 0.75])
+    c = PATIENT.chemoreflex
+    truth = np.array([0.30, 60.0, c.co2_span, c.o2_gain])
     for recording, informed in ((data, True), (data.window(0.0, 240.0), False)):
         rp = RestingProblem(recording, Params(), init_s=400.0)
         rp.model.set_anchor(truth, from_anchor=False)

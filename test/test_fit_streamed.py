@@ -26,7 +26,11 @@ def stream(alpha=0.4, seed=3):
     t = tr.t[::step]
     q = tr["process.airflow"][::step] + rng.normal(0, SPIRO_NOISE["flow"], t.size)
     v = tr["process.V_A"][::step] - 1.8 + rng.normal(0, SPIRO_NOISE["volume"], t.size)
-    t_forced = tr.t[np.flatnonzero(tr["actuator.spirometry_phase"] >= 2.0)[0]]
+    # the forced expiration starts at TLC: the volume's peak around the protocol's switch to
+    # its forced phase (the inspiration may still be ending when the switch comes)
+    i = np.flatnonzero(tr["actuator.spirometry_phase"] >= 2.0)[0]
+    near = slice(i - int(1.0 / tr.dt), i + int(1.0 / tr.dt))
+    t_forced = tr.t[near][np.argmax(tr["process.V_A"][near])]
     return t, q, v, t_forced
 
 

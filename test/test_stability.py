@@ -24,10 +24,10 @@ def hypoxic():
 
 @pytest.fixture(scope="module")
 def spec_gain():
-    """A CO2 span of 2 mmHg (4.6 times the current CO2 loop gain) without smoothing: clearly
-    unstable (V_E swings by ~100 % in simulation). At 3 mmHg the CO2 loop's margin is 1.14,
-    too marginal for a clear-cut case."""
-    return st.analyse(st.variant_params({"co2_span": 2.0, "tau_g": 0.05}), 0.21)
+    """A CO2 span of 1.4 mmHg (3.3 times the current CO2 loop gain) without smoothing: clearly
+    unstable (CO2 loop margin ~0.5; V_E swings in simulation). At 2 mmHg the margin is near
+    0.9, too marginal for a clear-cut case."""
+    return st.analyse(st.variant_params({"co2_span": 1.4, "tau_g": 0.05}), 0.21)
 
 
 def test_registered():

@@ -66,9 +66,15 @@ def test_r_pa_within_paper_tolerance(calibration):
 
 # --- cases and the cache ---------------------------------------------------------------------
 def test_recorded_tail_equals_full_run():
-    """A case records only its analysed tail; the statistics equal those of a full trace."""
+    """A case records only its analysed tail; the statistics equal those of a full trace (to
+    the last bits: the tail's sample times are t0 + j dt, the full trace's i dt, and V_E
+    divides by a breath's duration)."""
     sc = Scenario(duration=30.0, fio2=((0.0, 0.15),))
-    assert measure_tpss(Params(), sc, last=10.0) == tpss(simulate(Params(), sc), last=10.0)
+    tail = measure_tpss(Params(), sc, last=10.0)
+    full = tpss(simulate(Params(), sc), last=10.0)
+    assert tail.keys() == full.keys()
+    for k in full:
+        assert tail[k] == pytest.approx(full[k], rel=1e-13, abs=1e-13), k
 
 
 def test_cache_hit_computes_nothing_and_a_change_misses(tmp_path, monkeypatch):

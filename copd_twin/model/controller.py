@@ -117,7 +117,7 @@ def chemoreflex_targets(F, V_D, c, tab_g, tab_rr, tab_a, tab_c):
 @kernel
 def heart_rate_demand(p_co2, p_o2, fp, hp):
     """H [1/min] = CBF / (CBF_f H_c) (S.39), clipped to [H_min, H_max]."""
-    h = cerebral_blood_flow(p_co2, p_o2, fp) / (hp.CBF_f * hp.H_c)
+    h = cerebral_blood_flow(p_co2, p_o2, fp) / (fp.CBF_f * hp.H_c)
     return min(max(h, hp.H_min), hp.H_max)
 
 

@@ -94,6 +94,9 @@ class CerebralFlow(NamedTuple):
     p_co2_min: float = 25.0      # mmHg, hypocapnic plateau of CBF (polynomial valid from 20)
     p_co2_max: float = 60.0      # mmHg
     CBF_min: float = 100.0       # ml/min, floor (keeps H positive far outside the fit)
+    CBF_f: float = 0.1750        # 1, brain's share of the delivered cardiac output (calibrate_rest)
+    #                              [CHOICE: S.39 sets H so that CBF_f H H_c = CBF; the brain is
+    #                              perfused by CBF_f times what the heart delivers, docs/model.md]
 
 
 class Sensor(NamedTuple):
@@ -128,17 +131,16 @@ class Ramp(NamedTuple):
 
 class Chemoreflex(NamedTuple):
     """Map from sensed gases to (g_t, K_ctrl), MODEL_SPEC §7 [CHOICE]."""
-    p_co2_s0: float = 43.345     # mmHg, resting sensed CO2 (calibration.calibrate_rest)
-    co2_span: float = 9.14       # mmHg, p_CO2,s0 - B_s: CO2 threshold distance [CHOICE: twice
-    #                              the spec's 4.57, which makes the 16 s delayed loop oscillate]
-    p_o2_a0: float = 87.050      # mmHg, resting arterial pO2 (calibration.calibrate_rest)
+    p_co2_s0: float = 43.366     # mmHg, resting sensed CO2 (calibration.calibrate_rest)
+    co2_span: float = 4.57       # mmHg, p_CO2,s0 - B_s: CO2 threshold distance (spec §7)
+    p_o2_a0: float = 87.056      # mmHg, resting arterial pO2 (calibration.calibrate_rest)
     o2_k: float = 210.0          # mmHg, Lloyd-Cunningham hypoxic constant (arterial domain)
-    o2_asym: float = 25.0        # mmHg, arterial pO2 asymptote of the hypoxic response
+    o2_asym: float = 15.0        # mmHg, arterial pO2 asymptote of the hypoxic response
     o2_ceiling: float = 100.0    # mmHg, no hypoxic drive above this arterial pO2
     o2_additive: float = 1.0     # 1 = hypoxic drive adds to the CO2 drive, 0 = multiplies it
-    o2_gain: float = 0.23        # 1, weight of the hypoxic drive [CHOICE: asymptote and weight
+    o2_gain: float = 0.45        # 1, weight of the hypoxic drive [CHOICE: asymptote and weight
     #                              fitted to Dripps & Comroe 1947 / Reynolds & Milhorn 1973:
-    #                              V_E +4 % at 18 % O2, +7 % at 16 %, x1.6 at 10 % (docs/model.md)]
+    #                              V_E +4 % at 18 % O2, +5 % at 16 %, x1.45 at 10 % (docs/model.md)]
     F_max: float = 10.0          # 1, cap on ventilatory demand
     RR0: float = 11.7            # 1/min, resting respiratory rate
     V_T0: float = 0.4615         # L, resting tidal volume
@@ -167,8 +169,7 @@ class PlantTables(NamedTuple):
 
 class HeartRate(NamedTuple):
     """Heart-rate control H = CBF / (CBF_f H_c) (S.39-S.40)."""
-    CBF_f: float = 0.15          # 1, fraction of cardiac output to the brain
-    H_c: float = 76.122          # ml, nominal stroke volume (calibrate_rest: H = 64 at rest)
+    H_c: float = 65.292          # ml, nominal stroke volume (calibrate_rest: the stroke volume at 64)
     H_min: float = 30.0          # beats/min
     H_max: float = 200.0         # beats/min
 
@@ -289,7 +290,8 @@ BOUNDS = {
     "transport": {"V_del_a": GT0, "V_del_v": GT0, "tau_tissue": GT0, "M_S_O2": GE0, "M_S_CO2": GE0,
                   "V_B_O2": GT0, "V_B_CO2": GT0, "M_B_O2": GE0, "M_B_CO2": GE0, "q_min": GT0},
     "cerebral_flow": {"CBF_0": GT0, "W": GT0, "f": GE0, "g": GT0, "s": GT0,
-                      "p_co2_min": GT0, "p_co2_max": GT0, "CBF_min": GT0},
+                      "p_co2_min": GT0, "p_co2_max": GT0, "CBF_min": GT0,
+                      "CBF_f": Bound(0.0, 1.0, True)},
     "sensor": {k: GE0 for k in Sensor._fields},
     "oscillator": {"g_NaP": GT0, "g_L": GT0, "sigma_mp": Bound(-1.0, -1e-6),
                    "sigma_hp": Bound(1e-6, 1.0), "tau_hp": GT0},
@@ -302,7 +304,7 @@ BOUNDS = {
                     "RR_min": GT0, "RR_max": GT0, "g_t_apnea": GT0,
                     "tau_g": Bound(0.0, 600.0, True), "open_loop": UNIT, "g_t_fixed": GT0,
                     "K_ctrl_fixed": GE0},
-    "heart_rate": {"CBF_f": Bound(0.0, 1.0, True), "H_c": GT0, "H_min": GT0, "H_max": GT0},
+    "heart_rate": {"H_c": GT0, "H_min": GT0, "H_max": GT0},
     "muscle": {"k1": GT0, "k2": GE0, "k_p": GE0, "P_L0": GE0},
     "heart": {"E_D_l": GT0, "E_s_l": GT0, "E_D_r": GT0, "E_s_r": GT0,
               "T_M_f": Bound(0.0, 1.0, True), "T_R_f": Bound(0.0, 1.0, True),

@@ -153,7 +153,10 @@ def process_window(t0, dt, n, x, ring, meta, ahead, P_L, E_lv, E_rv, tau, fio2, 
     x[I_QBAR] = (x[I_Q] - Q_start) / (n * dt)
     clamped = arterial_lookahead(ring, meta, t0 + n * dt, x[I_Q], x[I_QBAR], dt, n,
                                  tp.V_del_a, ahead, look)
-    brain_window(x[I_BRAIN:I_BRAIN + 2], ahead, dt, n, tp, bp, fp, gases, brain_every)
+    # the brain's share of the output the heart delivers (S.39's CBF_f), not the CBF law's
+    # demand: a heart that pumps less (pulmonary hypertension) perfuses the brain less
+    brain_window(x[I_BRAIN:I_BRAIN + 2], ahead, fp.CBF_f * x[I_QTIS], dt, n, tp, bp, gases,
+                 brain_every)
     return clamped
 
 
@@ -214,8 +217,8 @@ class Process(Block):
         arterial_lookahead(ring, meta, 0.0, 0.0, ini.q_init, self.dt, self.n, tp.V_del_a,
                            ahead, look)
         gases = np.zeros((len(BLOOD_GASES.fields), self.n))
-        brain_window(x[I_BRAIN:I_BRAIN + 2], ahead, self.dt, self.n, tp, bp, p.cerebral_flow,
-                     gases, self._brain_every)
+        brain_window(x[I_BRAIN:I_BRAIN + 2], ahead, p.cerebral_flow.CBF_f * ini.q_init,
+                     self.dt, self.n, tp, bp, gases, self._brain_every)
         return {"x": x, "ring": ring, "ring_meta": meta, "ahead": ahead, "gases": gases}
 
     def initial_output(self, state: dict) -> dict:

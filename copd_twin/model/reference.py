@@ -110,7 +110,7 @@ from .actuator import MONITORS as ACT_MONITORS
 from .actuator import Actuator, actuator_window, elastance
 from .controller import MONITORS as CTRL_MONITORS
 from .controller import Controller, controller_window, oscillator_rhs
-from .gas_laws import (cerebral_blood_flow, co2_pressure, hco3_equilibrium, mwc_saturation,
+from .gas_laws import (co2_pressure, hco3_equilibrium, mwc_saturation,
                        o2_pressure)
 from .jit import kernel
 from .lungs import (GAS_STATES, N_GAS, airflow, alveolar_pressure, gas_exchange, gas_rhs,
@@ -258,7 +258,7 @@ def _model_rhs(t, y, s, dy):
     # brain, fed by the arterial contents after the S.23 delay (V_del_a)
     ring_lookup(s.ring, s.meta, Q - tp.V_del_a, COL_LV, s.look)
     c_O2_Sa, c_CO2_Sa = s.look[0], s.look[1]
-    q_B = cerebral_blood_flow(co2_pressure(c_CO2_Sa, bp), o2_pressure(c_O2_Sa, bp), s.fp) / 60.0
+    q_B = s.fp.CBF_f * y[I_QT]                                   # as process_window
     dy[I_B] = (-tp.M_B_O2 + q_B * (c_O2_Sa - y[I_B])) / tp.V_B_O2
     dy[I_B + 1] = (tp.M_B_CO2 + q_B * (c_CO2_Sa - y[I_B + 1])) / tp.V_B_CO2
     dy[I_QT] = (q[1] - y[I_QT]) / tp.tau_tissue

@@ -13,7 +13,7 @@ import math
 
 import numpy as np
 
-from .gas_laws import (cerebral_blood_flow, co2_content, co2_pressure, hco3_equilibrium,
+from .gas_laws import (co2_content, co2_pressure, hco3_equilibrium,
                        o2_content, o2_pressure_near)
 from .jit import kernel
 
@@ -166,13 +166,14 @@ def brain_step(c_B, c_Sa, M, q_B, V, h):
 
 
 @kernel
-def brain_window(x_brain, ahead, dt, n, tp, bp, fp, gases, every):
-    """Advance the brain over one window fed by ``ahead``; fill the sensor signals ``gases``.
+def brain_window(x_brain, ahead, q_B, dt, n, tp, bp, gases, every):
+    """Advance the brain over one window fed by ``ahead`` at cerebral flow q_B [ml/s]; fill the
+    sensor signals ``gases``.
 
     gases rows: p_O2_Sa, p_CO2_Sa, z_Sa, p_O2_B, p_CO2_B, z_B [mmHg, mol/L], arterial delay [s].
     The arterial rows are every step's. The brain (time constant V_B / q_B ~ 80 s) is
-    advanced in blocks of ``every`` steps, exactly for the block's mean arterial contents and
-    cerebral flow, and its pressures, known at the block ends, are interpolated linearly to
+    advanced in blocks of ``every`` steps, exactly for the block's mean arterial contents, and
+    its pressures, known at the block ends, are interpolated linearly to
     each step's midpoint (multi-rate, issue 16: one inversion of the O2 curve per block
     instead of one per step; the brain values move by ~1e-4 of themselves in 10 ms).
     ``x_brain`` = [c_O2_B, c_CO2_B], updated in place.
@@ -185,7 +186,7 @@ def brain_window(x_brain, ahead, dt, n, tp, bp, fp, gases, every):
     j0 = 0
     while j0 < n:
         m = min(every, n - j0)
-        s_O2 = s_CO2 = s_pO2 = s_pCO2 = 0.0
+        s_O2 = s_CO2 = 0.0
         for j in range(j0, j0 + m):
             c_O2_Sa, c_CO2_Sa = ahead[j, 0], ahead[j, 1]
             p_O2_Sa = o2_pressure_near(c_O2_Sa, guess_a, bp)
@@ -197,9 +198,6 @@ def brain_window(x_brain, ahead, dt, n, tp, bp, fp, gases, every):
             gases[6, j] = ahead[j, 3]
             s_O2 += c_O2_Sa
             s_CO2 += c_CO2_Sa
-            s_pO2 += p_O2_Sa
-            s_pCO2 += p_CO2_Sa
-        q_B = cerebral_blood_flow(s_pCO2 / m, s_pO2 / m, fp) / 60.0   # ml/min -> ml/s
         h = m * dt
         x_brain[0] = brain_step(x_brain[0], s_O2 / m, -tp.M_B_O2, q_B, tp.V_B_O2, h)
         x_brain[1] = brain_step(x_brain[1], s_CO2 / m, tp.M_B_CO2, q_B, tp.V_B_CO2, h)

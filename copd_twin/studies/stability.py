@@ -61,14 +61,16 @@ AMPLITUDE = {"co2": 0.12, "o2": 0.25, "hr_co2": 0.2}
 I_AIRFLOW = [m[0] for m in PROCESS_MONITORS].index("airflow")
 
 # the variants of the analysis: (name, chemoreflex changes, what it tests)
+_C = Params().chemoreflex
 VARIANTS = (
-    ("default", {}, "current parameters (tau_g 5 s, co2_span 9.14 mmHg, o2_gain 0.75 additive)"),
-    ("no smoothing", {"tau_g": 0.05}, "tau_g 5 -> 0.05 s"),
-    ("spec co2_span", {"co2_span": 4.57}, "co2_span 9.14 -> 4.57 mmHg (the spec's fit)"),
-    ("spec span, no smoothing", {"co2_span": 4.57, "tau_g": 0.05}, "both of the above"),
+    ("default", {}, f"current parameters (tau_g {_C.tau_g:g} s, co2_span {_C.co2_span:g} mmHg, "
+                    f"o2_gain {_C.o2_gain:g} {'additive' if _C.o2_additive > 0.5 else 'multiplied'})"),
+    ("no smoothing", {"tau_g": 0.05}, f"tau_g {_C.tau_g:g} -> 0.05 s"),
+    ("co2_span x2", {"co2_span": 2.0 * _C.co2_span},
+     f"co2_span {_C.co2_span:g} -> {2.0 * _C.co2_span:g} mmHg (half the CO2 loop gain)"),
     ("o2 multiplicative", {"o2_additive": 0.0, "o2_gain": 1.0},
      "hypoxic term multiplies the CO2 term, full weight (spec §7 form)"),
-    ("o2_gain 1.5", {"o2_gain": 1.5}, "hypoxic weight doubled"),
+    (f"o2_gain {2.0 * _C.o2_gain:g}", {"o2_gain": 2.0 * _C.o2_gain}, "hypoxic weight doubled"),
 )
 
 
@@ -525,7 +527,7 @@ def render(summary: dict, report) -> None:
     res = summary["results"]
     fig, axes = plt.subplots(2, 2, figsize=(12, 9))
     for r, row in zip(res, summary["rows"]):
-        if row["variant"] not in ("default", "spec co2_span", "spec span, no smoothing"):
+        if row["variant"] not in ("default", "no smoothing", "co2_span x2"):
             continue
         lab = f"{row['variant']}, {row['fio2_percent']:g}% O2"
         c = res[summary["rows"].index(row)]["curves"]
