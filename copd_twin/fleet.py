@@ -506,7 +506,7 @@ class Fleet:
         if not can:
             self.stop_patient(node.patient, f"{node.id} died ({why})", failed=True)
             return
-        delay = solo.BACKOFF * 2 ** node.restarts
+        delay = solo.restart_delay(node.restarts)
         node.restarts += 1
         node.state = "restarting"
         node.restart_at = time.monotonic() + delay
@@ -632,7 +632,7 @@ class Fleet:
             self.say(f"gateway died ({why}); not restarted: the patients run on without "
                      f"FHIR input", err=True)
             return
-        delay = solo.BACKOFF * 2 ** g["restarts"]
+        delay = solo.restart_delay(g["restarts"])
         g["restarts"] += 1
         g["state"], g["restart_at"] = "restarting", time.monotonic() + delay
         self.say(f"gateway died ({why}); restarting in {delay:g} s", err=True)

@@ -72,6 +72,11 @@ FINAL_EXITS = {"clock": (2, 3, 4)}
 SEGMENTED = {"recorder": "path", "viz": "rerun_save"}   # node -> parameter of its output file
 
 
+def restart_delay(restarts: int) -> float:
+    """Seconds before a restart after ``restarts`` earlier ones: BACKOFF, doubled each time."""
+    return BACKOFF * 2 ** restarts
+
+
 def segment_path(path: str, n: int) -> str:
     """File of the recorder's n-th restart: ``run.mcap`` -> ``run.1.mcap``."""
     p = Path(path)
@@ -563,12 +568,12 @@ def run_launch(args) -> int:
                 restart = (c.name in RESTARTABLE and not final and t_end is None
                            and c.restarts < args.max_restarts)
                 print(f"copd-twin launch: {c.label} died (exit status {_describe(code)})" +
-                      (f"; restarting in {BACKOFF * 2 ** c.restarts:g} s" if restart else
+                      (f"; restarting in {restart_delay(c.restarts):g} s" if restart else
                        "; giving up" if c.name in RESTARTABLE and not final else ""),
                       file=sys.stderr, flush=True)
                 if restart:
                     c.reader.join(timeout=2.0)
-                    restart_at[i] = now + BACKOFF * 2 ** c.restarts
+                    restart_at[i] = now + restart_delay(c.restarts)
                 else:
                     fatal.append(c)
             if fatal:
