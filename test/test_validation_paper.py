@@ -151,14 +151,18 @@ def dripps_levels() -> tuple:
 
 
 def test_hypoxia_protocol_monotone():
-    """HR and V_E rise and PaCO2 falls at every step, V_E more steeply at the lower levels."""
+    """HR and V_E rise and PaCO2 falls at every step, V_E and HR more steeply at the lower
+    levels (the paper's trends, as the hypoxia study scores them: the rise per % O2 of the
+    last step exceeds the first's)."""
+    from copd_twin.studies.hypoxia import trends
     levels = dripps_levels()
     hr = [s["heart_rate_bpm"] for s in levels]
     ve = [s["minute_ventilation_l_min"] for s in levels]
     paco2 = [s["paco2_mmhg"] for s in levels]
     assert np.all(np.diff(hr) > 0) and np.all(np.diff(ve) > 0)
     assert np.all(np.diff(paco2) < 0)
-    assert ve[-1] - ve[-2] > ve[1] - ve[0]            # steeper at the lower levels
+    t = trends([dict(s, fio2=f) for s, f in zip(levels, (0.21, 0.18, 0.16, 0.14, 0.12, 0.10))])
+    assert t["ventilation_steeper_low"] and t["heart_rate_steeper_low"], t
 
 
 def test_hypoxia_inside_the_human_data():
