@@ -10,8 +10,8 @@ publishers of the topic. Printed per N: the time until the median and the last p
 knew all the others, the CPU the workers spent meanwhile (cores), and the memory per
 participant (RSS of the workers, over N).
 
-    ROS_DOMAIN_ID=100 .venv/bin/python bench/bench_discovery.py [--sizes 25,50,100,200,400]
-        [--workers 8] [--timeout 300]
+    ROS_DOMAIN_ID=100 .venv/bin/python -u bench/bench_discovery.py [--sizes 25,50,100]
+        [--workers 8] [--timeout 200]   (400 participants: ~10 min and a flood of Fast DDS errors)
 """
 
 from __future__ import annotations
@@ -94,9 +94,9 @@ def measure(n: int, workers: int, timeout: float) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sizes", default="25,50,100,200,400")
+    ap.add_argument("--sizes", default="25,50,100")
     ap.add_argument("--workers", type=int, default=8)
-    ap.add_argument("--timeout", type=float, default=300.0)
+    ap.add_argument("--timeout", type=float, default=200.0)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
