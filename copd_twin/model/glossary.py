@@ -75,6 +75,11 @@ GLOSSARY = {
     "r_p": ("R_p", "1", "phrenic drive (ramp output)", "S.35-S.36"),
     "demand": ("F", "1", "ventilatory demand, multiples of resting alveolar ventilation", "§7"),
     "heart_rate": ("H", "1/min", "heart rate = CBF / (CBF_f H_c)", "S.39"),
+    "CBF": ("CBF", "ml/min", "Milhorn cerebral blood flow of the arterial gases (the brain's "
+            "demand)", "S.39, §9"),
+    "CBF_f": ("CBF_f", "1", "brain's share of the cardiac output: the brain is perfused by "
+              "CBF_f q_tis (docs/model.md)", "S.39, §8"),
+    "H_c": ("H_c", "ml", "nominal stroke volume of the heart-rate law (the resting one)", "S.39"),
     # actuator
     "x_m": ("x_m", "m", "respiratory muscle displacement", "S.37"),
     "theta": ("theta", "1", "cardiac phase in [0, 1)", "S.40"),
