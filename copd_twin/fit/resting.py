@@ -284,7 +284,7 @@ def initial_guess(rp: RestingProblem, prior: np.ndarray) -> np.ndarray:
 
 
 O2_GAIN_GRID = (0.25, 0.5, 0.75, 1.0, 1.25, 1.5, 2.0, 2.5)
-CO2_SPAN_GRID = (5.0, 7.0, 9.14, 12.0, 16.0)
+CO2_SPAN_GRID = (3.0, 4.57, 7.0, 10.0, 16.0)    # around the default (the spec's 4.57)
 
 
 def scan_gains(rp: RestingProblem, theta, free_names) -> np.ndarray:
