@@ -51,7 +51,7 @@
     #   V_B_CO2: 900.0  # ml, brain CO2 volume
     #   M_B_O2: 0.875  # ml/s, brain O2 consumption
     #   M_B_CO2: 0.7  # ml/s, brain CO2 production
-    #   q_min: 1.0  # ml/s, flow floor of the tissue balance (S.20-S.21)
+    #   q_min: 1.0  # ml/s, flow floor of the tissue and brain balances (S.20-S.21)
     #   tau_tissue: 5.0  # s, the tissue balance's flow: q_sa low-passed over the beats
     # cerebral_flow:
     #   CBF_0: 750.0  # ml/min

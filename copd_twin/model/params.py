@@ -70,7 +70,7 @@ class Transport(NamedTuple):
     V_B_CO2: float = 900.0       # ml, brain CO2 volume
     M_B_O2: float = 0.875        # ml/s, brain O2 consumption
     M_B_CO2: float = 0.7         # ml/s, brain CO2 production
-    q_min: float = 1.0           # ml/s, flow floor of the tissue balance (S.20-S.21)
+    q_min: float = 1.0           # ml/s, flow floor of the tissue and brain balances (S.20-S.21)
     tau_tissue: float = 5.0      # s, the tissue balance's flow: q_sa low-passed over the beats
     #                              [CHOICE: with the pulsatile q_sa of S.20-S.21 the venous
     #                              delay, which weights the outflow by volume, leaks ~3 % gas]

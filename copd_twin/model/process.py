@@ -155,8 +155,8 @@ def process_window(t0, dt, n, x, ring, meta, ahead, P_L, E_lv, E_rv, tau, fio2, 
                                  tp.V_del_a, ahead, look)
     # the brain's share of the output the heart delivers (S.39's CBF_f), not the CBF law's
     # demand: a heart that pumps less (pulmonary hypertension) perfuses the brain less
-    brain_window(x[I_BRAIN:I_BRAIN + 2], ahead, fp.CBF_f * x[I_QTIS], dt, n, tp, bp, gases,
-                 brain_every)
+    brain_window(x[I_BRAIN:I_BRAIN + 2], ahead, fp.CBF_f * max(x[I_QTIS], tp.q_min), dt, n,
+                 tp, bp, gases, brain_every)
     return clamped
 
 
