@@ -66,7 +66,7 @@
     #   CBF_min: 100.0  # ml/min, floor (keeps H positive far outside the fit)
     #   CBF_f: 0.175  # 1, brain's share of the delivered cardiac output (calibrate_rest)
     # heart_rate:
-    #   H_c: 65.292  # ml, nominal stroke volume (calibrate_rest: the stroke volume at 64)
+    #   H_c: 65.292  # ml, nominal stroke volume (calibrate_rest: the one at 64 /min)
     #   H_min: 30.0  # beats/min
     #   H_max: 200.0  # beats/min
     # lungs:

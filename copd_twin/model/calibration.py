@@ -4,8 +4,8 @@ MODEL_SPEC §7 and §9: the chemoreflex is anchored at the sensed gases of an op
 the paper's nominal drive (g_t = 13.6 1/s, K_ctrl = 0.66: RR 11.7/min, V_E 5.4 L/min), so that
 closing the loop reproduces that breathing; the nominal stroke volume H_c is the stroke volume
 at 64 beats/min and CBF_f the brain's share of that output, so that the heart-rate law gives
-64 beats/min at that state and the brain is perfused by the CBF that law sees. ``calibrate_rest(params)`` returns the calibrated copy
-and the figures it measured.
+64 beats/min at that state and the brain is perfused by the CBF that law sees.
+``calibrate_rest(params)`` returns the calibrated copy and the figures it measured.
 """
 
 from __future__ import annotations

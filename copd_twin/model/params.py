@@ -169,7 +169,7 @@ class PlantTables(NamedTuple):
 
 class HeartRate(NamedTuple):
     """Heart-rate control H = CBF / (CBF_f H_c) (S.39-S.40)."""
-    H_c: float = 65.292          # ml, nominal stroke volume (calibrate_rest: the stroke volume at 64)
+    H_c: float = 65.292          # ml, nominal stroke volume (calibrate_rest: the one at 64 /min)
     H_min: float = 30.0          # beats/min
     H_max: float = 200.0         # beats/min
 

@@ -25,9 +25,9 @@ from .jit import kernel
 from .lungs import (G_LV, G_PV, G_RV, GAS_STATES, N_GAS, airflow, alveolar_pressure, gas_rhs,
                     gas_exchange, inspired_gas)
 from .signals import ACTUATION, BLOOD_GASES
-from .transport import (AHEAD_COLUMNS, COL_TISSUE, arterial_lookahead, brain_window,
-                        initial_contents, new_ring, ring_lookup, ring_push, tissue_flow_step,
-                        tissue_outflow)
+from .transport import (AHEAD_COLUMNS, COL_TISSUE, arterial_lookahead, brain_flow,
+                        brain_window, initial_contents, new_ring, ring_lookup, ring_push,
+                        tissue_flow_step, tissue_outflow)
 
 # State vector layout: gas states, circulation states, then the hybrid/discrete ones.
 STATES = GAS_STATES + cv.CV_STATES + ("f_O2_d", "f_CO2_d", "V_i", "Q", "q_bar", "c_O2_B", "c_CO2_B",
@@ -153,10 +153,9 @@ def process_window(t0, dt, n, x, ring, meta, ahead, P_L, E_lv, E_rv, tau, fio2, 
     x[I_QBAR] = (x[I_Q] - Q_start) / (n * dt)
     clamped = arterial_lookahead(ring, meta, t0 + n * dt, x[I_Q], x[I_QBAR], dt, n,
                                  tp.V_del_a, ahead, look)
-    # the brain's share of the output the heart delivers (S.39's CBF_f), not the CBF law's
-    # demand: a heart that pumps less (pulmonary hypertension) perfuses the brain less
-    brain_window(x[I_BRAIN:I_BRAIN + 2], ahead, fp.CBF_f * max(x[I_QTIS], tp.q_min), dt, n,
-                 tp, bp, gases, brain_every)
+    # a heart that pumps less (pulmonary hypertension) perfuses the brain less
+    brain_window(x[I_BRAIN:I_BRAIN + 2], ahead, brain_flow(x[I_QTIS], fp, tp), dt, n, tp, bp,
+                 gases, brain_every)
     return clamped
 
 
@@ -217,7 +216,7 @@ class Process(Block):
         arterial_lookahead(ring, meta, 0.0, 0.0, ini.q_init, self.dt, self.n, tp.V_del_a,
                            ahead, look)
         gases = np.zeros((len(BLOOD_GASES.fields), self.n))
-        brain_window(x[I_BRAIN:I_BRAIN + 2], ahead, p.cerebral_flow.CBF_f * ini.q_init,
+        brain_window(x[I_BRAIN:I_BRAIN + 2], ahead, brain_flow(ini.q_init, p.cerebral_flow, tp),
                      self.dt, self.n, tp, bp, gases, self._brain_every)
         return {"x": x, "ring": ring, "ring_meta": meta, "ahead": ahead, "gases": gases}
 

@@ -124,7 +124,7 @@ from .process import MONITORS as PROC_MONITORS
 from .process import Process
 from .scenario import Scenario
 from .signals import LOOP
-from .transport import COL_LV, COL_TISSUE, ring_lookup, ring_push, tissue_outflow
+from .transport import COL_LV, COL_TISSUE, brain_flow, ring_lookup, ring_push, tissue_outflow
 
 # ---------------------------------------------------------------------------------------------
 # State layout
@@ -258,7 +258,7 @@ def _model_rhs(t, y, s, dy):
     # brain, fed by the arterial contents after the S.23 delay (V_del_a)
     ring_lookup(s.ring, s.meta, Q - tp.V_del_a, COL_LV, s.look)
     c_O2_Sa, c_CO2_Sa = s.look[0], s.look[1]
-    q_B = s.fp.CBF_f * max(y[I_QT], tp.q_min)                    # as process_window
+    q_B = brain_flow(y[I_QT], s.fp, tp)
     dy[I_B] = (-tp.M_B_O2 + q_B * (c_O2_Sa - y[I_B])) / tp.V_B_O2
     dy[I_B + 1] = (tp.M_B_CO2 + q_B * (c_CO2_Sa - y[I_B + 1])) / tp.V_B_CO2
     dy[I_QT] = (q[1] - y[I_QT]) / tp.tau_tissue

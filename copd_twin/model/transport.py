@@ -166,6 +166,13 @@ def brain_step(c_B, c_Sa, M, q_B, V, h):
 
 
 @kernel
+def brain_flow(q_tis, fp, tp):
+    """Cerebral flow q_B [ml/s]: the brain's share CBF_f of the delivered, beat-smoothed
+    systemic flow q_tis [ml/s] (floored at q_min), not the CBF law's demand (docs/model.md)."""
+    return fp.CBF_f * max(q_tis, tp.q_min)
+
+
+@kernel
 def brain_window(x_brain, ahead, q_B, dt, n, tp, bp, gases, every):
     """Advance the brain over one window fed by ``ahead`` at cerebral flow q_B [ml/s]; fill the
     sensor signals ``gases``.
