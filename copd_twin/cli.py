@@ -35,9 +35,27 @@ def _print_table(values: dict, units: dict, title: str) -> None:
         print(f"  {key:<{width}}  {value:10.3f}  {units.get(key, '')}")
 
 
+TRACE_FORMATS = (".csv", ".parquet")
+
+
+def _check_out(path: str, every: float) -> None:
+    """``--out``/``--every`` checked before the run, so a typo cannot cost its result."""
+    import math
+    import os
+    if not path.endswith(TRACE_FORMATS):
+        raise ConfigError(f"--out {path}: use a .csv or .parquet file name")
+    folder = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(folder):
+        raise ConfigError(f"--out {path}: the folder {folder} does not exist")
+    if not os.access(folder, os.W_OK):
+        raise ConfigError(f"--out {path}: the folder {folder} is not writable")
+    if not (math.isfinite(every) and every > 0):
+        raise ConfigError(f"--every {every:g}: a finite sample interval > 0 s")
+
+
 def _write_trace(trace, path: str, every: float) -> None:
     import numpy as np
-    step = max(1, int(round(every / trace.dt)))
+    step = min(len(trace.t), max(1, int(round(every / trace.dt))))
     columns = {"t_s": trace.t[::step]}
     for block, series in trace.series.items():
         for name, values in series.items():
@@ -46,12 +64,10 @@ def _write_trace(trace, path: str, every: float) -> None:
         import pyarrow as pa
         import pyarrow.parquet as pq
         pq.write_table(pa.table(columns), path)
-    elif path.endswith(".csv"):
+    else:
         names = list(columns)
         data = np.column_stack([columns[n] for n in names])
         np.savetxt(path, data, delimiter=",", header=",".join(names), comments="", fmt="%.9g")
-    else:
-        raise ConfigError(f"--out {path}: use a .csv or .parquet file name")
 
 
 def cmd_simulate(args) -> int:
@@ -72,8 +88,10 @@ def cmd_simulate(args) -> int:
     if args.fico2 is not None:
         check_fico2(args.fico2, "--fico2")
         scenario = dataclasses.replace(scenario, fico2=((0.0, args.fico2),))
-    if args.last <= 0 or args.last > scenario.duration:
+    if not 0 < args.last <= scenario.duration:
         raise ConfigError(f"--last {args.last}: must be in (0, duration = {scenario.duration}]")
+    if args.out:
+        _check_out(args.out, args.every)
     update, close = _progress(scenario.duration, args.quiet)
     try:
         loop = ClosedLoop(params, scenario)
@@ -85,14 +103,15 @@ def cmd_simulate(args) -> int:
         print("copd-twin simulate: warning: "
               + history_exhausted(clamped, params.numerics.history), file=sys.stderr)
     stats = tpss(trace, last=args.last)
-    if args.out:
-        _write_trace(trace, args.out, args.every)
     if args.json:
-        print(json.dumps(stats))
+        print(json.dumps(stats), flush=True)
     else:
         _print_table(stats, TPSS_UNITS,
                      f"TPSS summary, last {args.last:g} s of {scenario.duration:g} s "
                      f"({args.preset or 'healthy'}, scenario {scenario.name})")
+        sys.stdout.flush()
+    if args.out:      # after the summary: a full disk loses the file, not the run's figures
+        _write_trace(trace, args.out, args.every)
     return 0
 
 

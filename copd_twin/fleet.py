@@ -192,7 +192,11 @@ def parse_fleet(data, source: str = "fleet") -> FleetSpec:
         raise FleetError(f"{source}: patients must be a list")
     parser = _Parser(prog="fleet")
     solo.add_launch_parser(parser.add_subparsers(dest="command", required=True))
-    patients = {}
+    try:     # the fleet-wide options (mode, rate, duration, restarts), even with no patient
+        solo.check_options(parser.parse_args(_launch_args({"id": "fleet"}, data)))
+    except ValueError as e:
+        raise FleetError(f"{source}: {e}") from None
+    patients, recordings = {}, {}
     for i, entry in enumerate(entries):
         where = f"{source}: patients[{i}]"
         if not isinstance(entry, dict) or not isinstance(entry.get("id"), str):
@@ -208,6 +212,11 @@ def parse_fleet(data, source: str = "fleet") -> FleetSpec:
             solo.check_options(args)
         except ValueError as e:
             raise FleetError(f"{where} ({entry['id']}): {e}") from None
+        if args.record:      # two recorders on one file: the second would fail at start
+            other = recordings.setdefault(os.path.abspath(args.record), entry["id"])
+            if other != entry["id"]:
+                raise FleetError(f"{where} ({entry['id']}): record {args.record} is also "
+                                 f"patient {other}'s recording")
         patients[entry["id"]] = Patient(entry["id"], args,
                                         tuple(sorted((k, str(v)) for k, v in entry.items())),
                                         bool(entry.get("view", False)))
@@ -281,10 +290,11 @@ def discovery_env(d, source: str) -> dict:
 
 
 def load_fleet(path) -> FleetSpec:
+    from .model.config import read_yaml_file
     try:
-        data = yaml.safe_load(Path(path).read_text())
-    except (OSError, yaml.YAMLError) as e:
-        raise FleetError(f"{path}: {' '.join(str(e).split())}") from None
+        data = read_yaml_file(path)
+    except ValueError as e:
+        raise FleetError(str(e)) from None
     return parse_fleet(data, str(path))
 
 

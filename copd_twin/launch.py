@@ -183,13 +183,21 @@ def check_options(args) -> dict:
         raise LaunchError(f"--duration must be positive, got {duration:g}")
     if args.max_restarts < 0:
         raise LaunchError(f"--max-restarts must be >= 0, got {args.max_restarts}")
-    if not args.rate > 0:
-        raise LaunchError(f"--rate must be positive, got {args.rate:g}")
+    from .nodes.clock_node import RATE_RANGE
+    if not RATE_RANGE[0] <= args.rate <= RATE_RANGE[1]:
+        raise LaunchError(f"--rate must be in [{RATE_RANGE[0]:g}, {RATE_RANGE[1]:g}] sim s per "
+                          f"wall s, got {args.rate:g}")
     namespace = args.namespace.strip("/")
     if namespace and not _NAMESPACE.match(namespace):
         raise LaunchError(f"--namespace '{args.namespace}' is not a valid ROS namespace")
     if args.record and (Path(args.record).exists() or Path(args.record + ".part").exists()):
         raise LaunchError(f"--record: {args.record} exists already")
+    if args.observe:
+        from .streams.alerts import load_config
+        try:
+            load_config(args.observe)
+        except ValueError as e:
+            raise LaunchError(f"--observe: {e}") from None
     if getattr(args, "gateway", None):
         from .streams.fhir_access import load_gateway_config
         try:
@@ -203,13 +211,14 @@ def check_options(args) -> dict:
 
 def fit_settings(args) -> dict | None:
     """``--fit [FIT.yaml]``: the fit node's parameters (None without ``--fit``)."""
+    from .model.config import read_yaml_file
     if getattr(args, "fit", None) is None:
         return None
     out = {"preset": args.preset, "targets": list(BLOCKS)}
     if args.fit:
         try:
-            extra = yaml.safe_load(Path(args.fit).read_text())
-        except (OSError, yaml.YAMLError) as e:
+            extra = read_yaml_file(args.fit)
+        except ValueError as e:
             raise LaunchError(f"--fit: {e}") from None
         if not isinstance(extra, dict):
             raise LaunchError(f"--fit {args.fit}: expected a mapping of fit node parameters")
@@ -250,6 +259,7 @@ def drive_settings(args) -> dict | None:
     """``--drive``: {"config": streams YAML for the drive node (None: write ``yaml``),
     "yaml": its text, "fio2": bool, "fico2": bool, "arterial_gases": bool}; None without
     ``--drive``."""
+    from .model.config import read_yaml_file
     from .streams.alerts import load_config
     if args.drive is None:
         return None
@@ -264,7 +274,7 @@ def drive_settings(args) -> dict | None:
             if unknown or not what:
                 raise LaunchError(f"--drive {spec!r}: one or more of {', '.join(DRIVABLE)} "
                                   f"(comma-separated), or a streams YAML")
-            base = yaml.safe_load(Path(args.observe).read_text()) if args.observe else {}
+            base = read_yaml_file(args.observe) if args.observe else {}
             base = dict(base or {})
             base["drive"] = {**(base.get("drive") or {}), **{w: DRIVABLE[w] for w in what}}
             config, text = None, yaml.safe_dump(base)

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import yaml
 
-from .params import BOUNDS, GROUPS, Params, relation_errors
+from .params import BOUNDS, GROUPS, PLAUSIBLE_FACTOR, Params, relation_errors
 from .scenario import Scenario
 
 
@@ -46,14 +46,62 @@ def config_dir() -> Path:
                       + ", ".join(str(d) for d in candidates) + ")")
 
 
-def _read_yaml(path: Path) -> dict:
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """SafeLoader that refuses a key given twice in one mapping (plain YAML keeps the last
+    silently, so a pasted second ``lungs:`` block would drop the first without a word)."""
+
+    def construct_mapping(self, node, deep=False):
+        seen = set()
+        for key_node, _ in node.value:
+            key = self.construct_object(key_node, deep=deep)
+            if not isinstance(key, (str, int, float, bool)) or key is None:
+                continue                  # merge keys, odd keys: left to SafeLoader's rules
+            if key in seen:
+                raise yaml.constructor.ConstructorError(
+                    None, None, f"key {key!r} appears twice", key_node.start_mark)
+            seen.add(key)
+        return super().construct_mapping(node, deep=deep)
+
+
+def _yaml_text(raw: bytes, path) -> str:
+    """A YAML file's text: UTF-8 (with or without its byte-order mark) or, by their marks,
+    UTF-16 and UTF-32 (what some editors and spreadsheet exports write)."""
+    for bom, codec in ((b"\xff\xfe\x00\x00", "utf-32"), (b"\x00\x00\xfe\xff", "utf-32"),
+                       (b"\xff\xfe", "utf-16"), (b"\xfe\xff", "utf-16"),
+                       (b"\xef\xbb\xbf", "utf-8-sig")):
+        if raw.startswith(bom):
+            break
+    else:
+        codec = "utf-8"
     try:
-        with open(path) as f:
-            data = yaml.safe_load(f)
+        return raw.decode(codec)
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"{path}: not {codec.upper()} text (byte {e.start}); save the "
+                          "file as UTF-8") from None
+
+
+def load_yaml_text(text: str, source) -> object:
+    """Parsed YAML of ``text`` (duplicate keys refused); ConfigError naming ``source``."""
+    try:
+        return yaml.load(text, Loader=_UniqueKeyLoader)
+    except yaml.YAMLError as e:
+        mark = getattr(e, "problem_mark", None)
+        at = f", line {mark.line + 1}" if mark is not None else ""
+        raise ConfigError(f"{source}: invalid YAML ({str(e).splitlines()[0]}{at})") from None
+
+
+def read_yaml_file(path) -> object:
+    """Any YAML document of the file ``path``; ConfigError (one line, the file named) if it
+    cannot be read, decoded or parsed."""
+    try:
+        raw = Path(path).read_bytes()
     except OSError as e:
         raise ConfigError(f"{path}: cannot read ({e.strerror})") from None
-    except yaml.YAMLError as e:
-        raise ConfigError(f"{path}: invalid YAML ({str(e).splitlines()[0]})") from None
+    return load_yaml_text(_yaml_text(raw, path), path)
+
+
+def _read_yaml(path: Path) -> dict:
+    data = read_yaml_file(path)
     if data is None:
         return {}
     if not isinstance(data, dict):
@@ -66,10 +114,20 @@ def presets() -> dict:
     return _read_yaml(config_dir() / "presets.yaml")
 
 
-def _number(value, where: str) -> float:
+def finite_number(value, where: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ConfigError(f"{where}: expected a number, got {value!r}")
-    v = float(value)
+        hint = ""
+        if isinstance(value, str):
+            try:
+                float(value)
+                hint = " (YAML reads an exponent without its sign as text: write 1.0e+3)"
+            except ValueError:
+                pass
+        raise ConfigError(f"{where}: expected a number, got {value!r}{hint}")
+    try:
+        v = float(value)
+    except OverflowError:
+        raise ConfigError(f"{where}: {str(value)[:12]}... is too large for a number") from None
     if not math.isfinite(v):
         raise ConfigError(f"{where}: must be finite, got {value!r}")
     return v
@@ -93,9 +151,12 @@ def apply_overrides(params: Params, overrides: dict, source: str = "overrides") 
             if isinstance(default, tuple):
                 if not isinstance(value, (list, tuple)) or len(value) != len(default):
                     raise ConfigError(f"{where}: expected a list of {len(default)} numbers")
-                value = tuple(_number(v, where) for v in value)
+                value = tuple(finite_number(v, where) for v in value)
             else:
-                value = _number(value, where)
+                value = finite_number(value, where)
+                if default and abs(value) > PLAUSIBLE_FACTOR * abs(default):
+                    raise ConfigError(f"{where} = {value:g} is implausible: more than "
+                                      f"{PLAUSIBLE_FACTOR:g} times its default {default:g}")
                 bound = BOUNDS.get(group, {}).get(key)
                 if bound is not None and not bound.admits(value):
                     why = " (it divides: 0 is not a value)" if bound.open_lo and \

@@ -25,6 +25,29 @@ from .scenario import Scenario
 from .sensor import Sensor
 
 
+def available_memory() -> float | None:
+    """Bytes the kernel could still hand out (MemAvailable of /proc/meminfo; None where the
+    system does not say)."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return float(line.split()[1]) * 1024.0
+    except OSError:
+        pass
+    return None
+
+
+def check_memory(need: float, what: str) -> None:
+    """ValueError before an allocation of ``need`` bytes that the machine cannot hold (numpy
+    would fail at once for absurd sizes, or the kernel kill the process midway for large
+    ones, losing the run)."""
+    free = available_memory()
+    if free is not None and need > 0.8 * free:
+        raise ValueError(f"{what} needs {need / 2**30:.3g} GiB, more than the "
+                         f"{free / 2**30:.3g} GiB free: run it shorter, or without recording")
+
+
 def make_blocks(params: Params, scenario: Scenario) -> dict:
     return {cls.name: cls(params, scenario) for cls in (Sensor, Controller, Actuator, Process)}
 
@@ -99,6 +122,8 @@ class ClosedLoop:
         n_windows = int(round(duration / (n * self.params.numerics.dt)))
         total = n_windows * n
         if record:   # preallocated: one row per series, one column per step
+            check_memory(total * sum(len(b.monitors) for b in self.blocks.values()) * 8,
+                         f"recording {duration:g} s at dt = {self.params.numerics.dt:g} s")
             mons = {name: np.empty((len(blk.monitors), total))
                     for name, blk in self.blocks.items()}
             sigs = {}

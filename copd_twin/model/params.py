@@ -282,6 +282,12 @@ class Bound(NamedTuple):
 GT0 = Bound(0.0, math.inf, True)
 GE0 = Bound(0.0, math.inf)
 UNIT = Bound(0.0, 1.0)
+# the oscillator's scaled potentials (activity A, thresholds, reversals): O(1) numbers, bursting
+# only inside a narrow band of them
+SCALED = Bound(-2.0, 2.0)
+# beyond this factor from its default a value is a typo or a unit slip, not a patient (and
+# some would overflow the kernels: R_s = 1e300 leaves a flow of 1e-298 ml/s)
+PLAUSIBLE_FACTOR = 1.0e6
 BOUNDS = {
     "blood": {k: GT0 for k in Blood._fields},
     "lungs": {"P_m": GT0, "p_w": GE0, "R": GT0, "alpha": GE0, "E_T": GT0,
@@ -294,7 +300,8 @@ BOUNDS = {
                       "CBF_f": Bound(0.0, 1.0, True)},
     "sensor": {k: GE0 for k in Sensor._fields},
     "oscillator": {"g_NaP": GT0, "g_L": GT0, "sigma_mp": Bound(-1.0, -1e-6),
-                   "sigma_hp": Bound(1e-6, 1.0), "tau_hp": GT0},
+                   "sigma_hp": Bound(1e-6, 1.0), "tau_hp": GT0, "theta_mp": SCALED,
+                   "theta_hp": SCALED, "E_L": SCALED, "b": SCALED},
     "ramp": {"I_l": GT0, "eps": GT0, "Tr1": GE0, "Tr2": GE0, "Tr3": GE0, "Tr4": GE0},
     "chemoreflex": {"p_co2_s0": Bound(10.0, 100.0), "co2_span": Bound(0.5, 40.0),
                     "p_o2_a0": Bound(20.0, 700.0), "o2_k": GE0, "o2_asym": Bound(0.0, 90.0),
@@ -311,7 +318,8 @@ BOUNDS = {
               "beat_latch": UNIT, "H_tau": GT0, "w_tau": GT0, "tau_max": Bound(1.0, 10.0)},
     "initial": {"f_O2_al": UNIT, "f_CO2_al": UNIT, "p_O2_Sa": GT0, "p_CO2_Sa": GT0,
                 "p_O2_cap": GT0, "p_CO2_cap": GT0, "P_sa": GT0, "P_sv": GE0, "P_pa": GT0,
-                "P_pv": GE0, "V_lv": GT0, "V_rv": GT0, "q_init": GT0},
+                "P_pv": GE0, "V_lv": GT0, "V_rv": GT0, "q_init": GT0, "A": SCALED,
+                "h_p": UNIT},
     "numerics": {"dt": Bound(1.0e-5, 0.01), "window": Bound(1.0e-3, 10.0),
                  "cv_substeps": Bound(1.0, 100.0), "history": Bound(30.0, 3600.0),
                  "reflex_every": Bound(1.0, 1000.0), "brain_every": Bound(1.0, 1000.0)},

@@ -29,6 +29,48 @@ class Spirometry(NamedTuple):
 
 NO_SPIROMETRY = Spirometry(enabled=0.0)
 
+# The longest scenario: a year of sim time (a monitored twin runs for days; beyond a year a
+# typo such as 1e12 would only exhaust the memory of whatever records the run)
+MAX_DURATION = 365.0 * 86400.0
+
+
+def _real(v, what: str) -> float:
+    """``v`` as a finite float, or ValueError naming ``what`` (booleans are not numbers)."""
+    try:
+        if isinstance(v, (bool, str)) or v is None:
+            raise TypeError
+        x = float(v)
+    except (TypeError, ValueError, OverflowError):
+        raise ValueError(f"{what}: expected a number, got {v!r}") from None
+    if not np.isfinite(x):
+        raise ValueError(f"{what}: must be finite, got {v!r}")
+    return x
+
+
+def _spirometry_field(key: str, v) -> float:
+    """A manoeuvre field as a float; ``enabled`` may be written true / false."""
+    if key == "enabled" and isinstance(v, bool):
+        v = float(v)
+    return _real(v, f"scenario.spirometry.{key}")
+
+
+def _check_spirometry(sp: Spirometry, duration: float) -> Spirometry:
+    """The manoeuvre's fields as numbers in their physical ranges, and a request the run
+    reaches (a manoeuvre asked for after the end would silently never happen)."""
+    sp = Spirometry(*(_spirometry_field(k, v) for k, v in sp._asdict().items()))
+    if not sp.enabled:
+        return sp
+    rules = (("enabled", sp.enabled == 1.0, "is 0 or 1 (or true / false)"),
+             ("t_request", 0.0 <= sp.t_request < duration,
+              f"must lie in [0, duration = {duration:g}) s"),
+             ("boost", sp.boost >= 0.0, "must be >= 0"),
+             ("boost_duration", sp.boost_duration > 0.0, "must be > 0 s"),
+             ("forced", sp.forced < 0.0, "must be < 0 (a forced expiration)"))
+    for key, ok, why in rules:
+        if not ok:
+            raise ValueError(f"scenario.spirometry.{key} = {getattr(sp, key):g} {why}")
+    return sp
+
 
 # The one plausible range of an inspired O2 fraction, wherever one enters the twin (scenario
 # steps, --fio2, the driven setting, a measured stream, a patient file): below 5 % O2 no one is
@@ -66,7 +108,7 @@ def _check_steps(name: str, steps, lo: float, hi: float) -> tuple:
                 raise ValueError
             t, v = float(item[0]), float(item[1])
             ramp = float(item[2]) if len(item) == 3 else 0.0
-        except (TypeError, ValueError, IndexError):
+        except (TypeError, ValueError, IndexError, OverflowError):
             raise ValueError(f"scenario.{name}: each step is [t_start, value] or "
                              f"[t_start, value, ramp_s], got {item!r}")
         if not (np.isfinite(t) and np.isfinite(v) and np.isfinite(ramp)):
@@ -98,8 +140,12 @@ class Scenario:
         object.__setattr__(self, "fico2", _check_steps("fico2", self.fico2, *FICO2_RANGE))
         object.__setattr__(self, "metabolism",
                            _check_steps("metabolism", self.metabolism, 0.0, 20.0))
-        if not (np.isfinite(self.duration) and self.duration > 0):
-            raise ValueError(f"scenario.duration must be positive, got {self.duration}")
+        duration = _real(self.duration, "scenario.duration")
+        if not 0.0 < duration <= MAX_DURATION:
+            raise ValueError(f"scenario.duration must be positive and at most a year "
+                             f"({MAX_DURATION:g} s), got {self.duration!r}")
+        object.__setattr__(self, "duration", duration)
+        object.__setattr__(self, "spirometry", _check_spirometry(self.spirometry, duration))
 
     @staticmethod
     def _at(steps: tuple, t: np.ndarray) -> np.ndarray:
@@ -140,14 +186,25 @@ class Scenario:
             if sp in (None, False):
                 d["spirometry"] = NO_SPIROMETRY
             else:
-                sp = {} if sp is True else dict(sp)
+                sp = {} if sp is True else sp
+                if not isinstance(sp, dict):
+                    raise ValueError("scenario.spirometry: expected true, false or a mapping "
+                                     f"of {', '.join(Spirometry._fields)}; got {sp!r}")
                 bad = set(sp) - set(Spirometry._fields)
                 if bad:
                     raise ValueError(f"scenario.spirometry: unknown key(s) {sorted(bad)}")
-                d["spirometry"] = Spirometry(**{k: float(v) for k, v in sp.items()})
+                d["spirometry"] = Spirometry(**{k: _spirometry_field(k, v)
+                                                for k, v in sp.items()})
         for key in ("fio2", "fico2", "metabolism"):
-            if key in d and isinstance(d[key], (int, float)):
+            if key not in d:
+                continue
+            if isinstance(d[key], (int, float)) and not isinstance(d[key], bool):
                 d[key] = ((0.0, float(d[key])),)
+            elif not isinstance(d[key], (list, tuple)):
+                raise ValueError(f"scenario.{key}: expected a number or a list of steps "
+                                 f"[t_start, value(, ramp_s)], got {d[key]!r}")
+        if "name" in d and not isinstance(d["name"], str):
+            raise ValueError(f"scenario.name: expected text, got {d['name']!r}")
         return cls(**d)
 
     def to_dict(self) -> dict:

@@ -93,6 +93,11 @@ def phase_delay(now: float, phase: float, wall_window: float) -> float:
     return (phase * wall_window - now) % wall_window
 
 
+# realtime pacing the coordinator accepts [sim s per wall s]: from a 1000-fold slow motion to
+# the 10^4 beyond which a window's physics outruns its wall-time slot on any machine
+RATE_RANGE = (1e-3, 1e4)
+
+
 class ClockNode(TwinNode):
     def __init__(self, cli_args=None, restarts: int | None = None):
         super().__init__(COORDINATOR, use_sim_time=False, cli_args=cli_args)
@@ -102,7 +107,7 @@ class ClockNode(TwinNode):
         if self.mode not in MODES:
             raise ConfigError(f"parameter mode: '{self.mode}' is not one of {', '.join(MODES)}")
         self.rate = declare_double(self, "rate", 1.0, "realtime: sim seconds per wall second",
-                                   (1e-3, 1e4))
+                                   RATE_RANGE)
         duration = declare_double(self, "duration", 0.0,
                                   "run length [s sim]; 0 = the scenario's duration",
                                   (0.0, math.inf))

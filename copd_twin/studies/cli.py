@@ -124,12 +124,26 @@ def _v(x):
     return f"{x:.4g}" if isinstance(x, float) else str(x)
 
 
+def writable_folder(path, option: str) -> None:
+    """``path`` exists as a writable folder (made if missing), or ValueError naming ``option``."""
+    import os
+    from pathlib import Path
+    try:
+        Path(path).mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise ValueError(f"{option} {path}: not a usable folder ({e.strerror or e})") from None
+    if not os.access(path, os.W_OK):
+        raise ValueError(f"{option} {path}: the folder is not writable")
+
+
 def execution(args):
     """(jobs, cache folder, scheduler, workers text) of the runner options of ``args``."""
     jobs = default_jobs() if args.jobs is None else args.jobs
     if jobs < 1:
         raise ValueError(f"--jobs {args.jobs}: at least 1")
     cache = None if args.no_cache else (args.cache or default_cache_dir())
+    if cache is not None:
+        writable_folder(cache, "--cache")
     if args.scheduler and args.scheduler_file:
         raise ValueError("give --scheduler or --scheduler-file, not both")
     scheduler = None
@@ -157,10 +171,12 @@ def cmd_study(args) -> int:
     names = list(STUDIES) if args.name == "all" else [args.name]
     protocol = Protocol.reduced() if args.quick else Protocol()
     jobs, cache, scheduler, workers = execution(args)
+    out = args.out or ("study_report" if args.name == "all" else None)
+    if out:                      # before the computation, which a bad folder would waste
+        writable_folder(out, "--out")
     options = {"presets": args.preset} if args.preset else {}
     summaries, timings, wall = run_studies(names, protocol, options, jobs, cache,
                                            progress=not args.quiet, scheduler=scheduler)
-    out = args.out or ("study_report" if args.name == "all" else None)
     path = write_report(out, summaries, timings, wall, protocol, workers) if out else None
     if args.json:
         print(json.dumps({"studies": strip_bulk(summaries),

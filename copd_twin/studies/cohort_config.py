@@ -31,7 +31,7 @@ import dataclasses
 import math
 from pathlib import Path
 
-from ..model.config import ConfigError, _read_yaml, load_params, load_scenario
+from ..model.config import ConfigError, _read_yaml, finite_number, load_params, load_scenario
 from ..model.params import GROUPS, Params
 from ..model.scenario import FIO2_RANGE, Scenario, Spirometry
 
@@ -91,8 +91,7 @@ class Cohort:
 
 
 def _num(v, where: str, positive: bool = False, integer: bool = False) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise ConfigError(f"{where}: expected a finite number, got {v!r}")
+    finite_number(v, where)
     if integer and v != int(v):
         raise ConfigError(f"{where}: expected a whole number, got {v!r}")
     if positive and v <= 0:

@@ -98,8 +98,14 @@ class Cache:
         if self.dir is None:
             return
         path = self.path(key)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".json")
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=".tmp-", suffix=".json")
+        except OSError as e:      # a full disk or a lost folder costs the cache, not the run
+            print(f"warning: cache {self.dir} not written ({e.strerror or e}); the results "
+                  "are kept in this run only", file=sys.stderr)
+            self.dir = None
+            return
         try:
             with os.fdopen(fd, "w") as f:
                 json.dump(entry, f, separators=(",", ":"))
