@@ -12,11 +12,38 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 
 import yaml
 
+from ..measures.catalogue import plausible
 from ..model.config import ConfigError, apply_overrides, load_params
+from .patient_data import range_text
+
+
+def _number(test, what: str):
+    """An argparse type: a finite number that passes ``test`` (else argparse's one-line
+    usage error, exit 2: a zero noise level or window would divide by zero mid-fit)."""
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            v = math.nan
+        if not (math.isfinite(v) and test(v)):
+            raise argparse.ArgumentTypeError(f"{text!r} is not {what}")
+        return v
+    return parse
+
+
+POSITIVE = _number(lambda v: v > 0, "a positive number")
+NON_NEGATIVE = _number(lambda v: v >= 0, "a number >= 0")
+
+
+def _measured(signal: str):
+    """An argparse type for a value of a catalogue signal (its plausible range and unit)."""
+    return _number(lambda v: bool(plausible(signal, v)),
+                   f"a plausible {signal} ({range_text(signal)})")
 
 
 def _print_estimates(result) -> None:
@@ -178,12 +205,13 @@ def add_fit_parser(subparsers) -> argparse.ArgumentParser:
 
     q = sub.add_parser("spirometry", help="fit alpha, E_T, V_0 to a forced manoeuvre")
     common(q)
-    q.add_argument("--predicted-fev1", type=float, default=None,
+    q.add_argument("--predicted-fev1", type=_measured("fev1"), default=None,
                    help="FEV1 [L] taken as 100 %% predicted for the GOLD grade "
                         "(default: the file's predicted_fev1_l, else the healthy twin's)")
-    q.add_argument("--sigma-volume", type=float, default=None, help="volume noise [L] (0.025)")
-    q.add_argument("--sigma-flow", type=float, default=None, help="flow noise [L/s] (0.15)")
-    q.add_argument("--sigma-static", type=float, default=None,
+    q.add_argument("--sigma-volume", type=POSITIVE, default=None,
+                   help="volume noise [L] (0.025)")
+    q.add_argument("--sigma-flow", type=POSITIVE, default=None, help="flow noise [L/s] (0.15)")
+    q.add_argument("--sigma-static", type=POSITIVE, default=None,
                    help="static lung volume error [L] (0.05)")
     q.add_argument("--profile", action="store_true",
                    help="also compute profile-likelihood intervals (slower)")
@@ -196,9 +224,9 @@ def add_fit_parser(subparsers) -> argparse.ArgumentParser:
     q.add_argument("--params", default=None,
                    help="comma-separated parameters to fit (default circulation.R_pa,"
                         "heart_rate.H_c,chemoreflex.co2_span,chemoreflex.o2_gain)")
-    q.add_argument("--bin", type=float, default=60.0,
+    q.add_argument("--bin", type=POSITIVE, default=60.0,
                    help="window [s] of the means after an inspired-O2 change (60)")
-    q.add_argument("--skip", type=float, default=0.0,
+    q.add_argument("--skip", type=NON_NEGATIVE, default=0.0,
                    help="seconds skipped at the start of the resting segment (0)")
     q.add_argument("--fast", action="store_true",
                    help="intervals from the optimiser's Broyden Jacobian (fewer runs)")
@@ -216,7 +244,7 @@ def add_fit_parser(subparsers) -> argparse.ArgumentParser:
                    help="spirometry layout (volume-time)")
     q.add_argument("--no-static", action="store_true",
                    help="spirometry: no TLC/RV/FRC metadata")
-    q.add_argument("--duration", type=float, default=600.0,
+    q.add_argument("--duration", type=POSITIVE, default=600.0,
                    help="resting: recording length [s] (600)")
     q.add_argument("--hypoxia", type=float, default=None,
                    help="resting: inspired O2 fraction of the second half (e.g. 0.15)")

@@ -18,6 +18,11 @@ Spirometry (``copd-twin fit spirometry FILE``), one of three layouts, recognised
                            on the end-of-test plateau (FVC = mean of the last 25 rows)
 =========================  ================================================================
 
+Every value must be a plausible measurement of its signal (the range and unit of
+:mod:`copd_twin.measures.catalogue`; a 0 that means "not measured" there is refused: leave the
+cell empty), and times finite and strictly increasing: a file that is not is refused, naming
+its line and column, never fitted.
+
 Metadata (all optional, absolute lung volumes in L, e.g. from plethysmography or gas dilution):
 ``tlc_l``, ``rv_l``, ``frc_l``; ``predicted_fev1_l`` (FEV1 used as 100 % predicted for the GOLD
 grade). Without absolute volumes (tlc/rv/frc or a lung_volume_l column) V_0 is only weakly
@@ -44,13 +49,12 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import io
 import math
 from pathlib import Path
 
 import numpy as np
 
-from ..measures.catalogue import signal_for_name
+from ..measures.catalogue import SIGNALS, plausible, signal_for_name
 from ..measures.spirometry import fvc_of_flow_volume, recorded_metrics, value_at
 from ..measures.vitals import SIGNALS as VITAL_SIGNS
 from ..model.scenario import FIO2_RANGE
@@ -81,21 +85,74 @@ def vital_column_signal(name: str) -> str | None:
 
 
 SPIRO_META = ("tlc_l", "rv_l", "frc_l", "predicted_fev1_l")
+# the catalogue signal of each static volume (metadata)
+STATIC_SIGNALS = {"tlc": "volume", "rv": "volume", "frc": "volume", "predicted_fev1": "fev1"}
 
 
 class DataError(ValueError):
     """A measurement file that cannot be used; the message names the file and the problem."""
 
 
-def _read_csv(path) -> tuple[list, np.ndarray, dict]:
-    """(column names, float table [rows x cols], metadata) of a commented CSV."""
+# --- validation: every measured column against the catalogue, one rule for every source ---
+def range_text(signal: str) -> str:
+    """The catalogue's plausible range of ``signal`` in its unit, e.g. ``50 .. 100 %``."""
+    spec = SIGNALS[signal]
+    unit = "" if spec.unit == "1" else f" {spec.unit}"
+    return f"{spec.lo:g} .. {spec.hi:g}{unit}"
+
+
+def _row(lines, i: int) -> str:
+    """Where row ``i`` of a table is: its line in the file, else its sample number."""
+    return f"line {lines[i]}" if lines is not None else f"sample {i + 1}"
+
+
+def _first_bad(where, column, bad, lines, problem) -> None:
+    """DataError at the first row flagged in ``bad`` (``problem(i)`` says what is wrong)."""
+    if not np.any(bad):
+        return
+    i, n = int(np.argmax(bad)), int(np.count_nonzero(bad))
+    more = f" (and {n - 1} more rows)" if n > 1 else ""
+    raise DataError(f"{where}: {column}, {_row(lines, i)}: {problem(i)}{more}")
+
+
+def check_measured(where, column, signal, values, lines=None) -> None:
+    """DataError at the first value of ``column`` that is not a measurement of the catalogue's
+    ``signal`` (:func:`~copd_twin.measures.catalogue.plausible`): infinite, outside the
+    plausible range, or the 0 that means "not measured". NaN (an empty cell) is a missing
+    value and passes: these files write "not measured" as an empty cell, so a 0 is an error
+    here rather than the streams' silently dropped sample."""
+    spec = SIGNALS[signal]
+    v = np.asarray(values, dtype=float)
+
+    def problem(i):
+        if v[i] == 0.0 and spec.zero_missing:
+            return f"0 is not a {signal} (a missing value is an empty cell)"
+        return f"{v[i]:g} is outside the plausible {signal} range {range_text(signal)}"
+    _first_bad(where, column, ~np.isnan(v) & ~plausible(signal, v), lines, problem)
+
+
+def check_times(where, column, t, lines=None) -> None:
+    """DataError unless the times are finite and strictly increasing: one row per instant, in
+    order (a sorted file with repeated times would be fitted as a different recording)."""
+    t = np.asarray(t, dtype=float)
+    _first_bad(where, column, ~np.isfinite(t), lines,
+               lambda i: f"{'empty' if np.isnan(t[i]) else f'{t[i]:g}'} is not a finite time")
+    back = np.concatenate([[False], np.diff(t) <= 0])
+    _first_bad(where, column, back, lines,
+               lambda i: f"{t[i]:g} s is not after the previous row's {t[i - 1]:g} s "
+                         "(times must increase strictly)")
+
+
+def _read_csv(path) -> tuple[list, np.ndarray, dict, np.ndarray]:
+    """(column names, float table [rows x cols], metadata, file line of each row) of a
+    commented CSV. A metadata value that is not a number is kept as its text."""
     path = Path(path)
     try:
         text = path.read_text()
     except OSError as e:
         raise DataError(f"{path}: cannot read ({e.strerror})") from None
     meta, body = {}, []
-    for line in text.splitlines():
+    for n, line in enumerate(text.splitlines(), start=1):
         s = line.strip()
         if not s:
             continue
@@ -106,17 +163,17 @@ def _read_csv(path) -> tuple[list, np.ndarray, dict]:
                 try:
                     meta[key.strip().lower()] = float(value.strip())
                 except ValueError:
-                    pass
+                    meta[key.strip().lower()] = value.strip()
             continue
-        body.append(line)
+        body.append((n, line))
     if not body:
         raise DataError(f"{path}: no header line")
-    rows = list(csv.reader(io.StringIO("\n".join(body))))
-    names = [c.strip().lower() for c in rows[0]]
-    data = []
-    for i, row in enumerate(rows[1:], start=2):
+    names = [c.strip().lower() for c in next(csv.reader([body[0][1]]))]
+    data, lines = [], []
+    for n, line in body[1:]:
+        row = next(csv.reader([line]))
         if len(row) != len(names):
-            raise DataError(f"{path}: data line {i} has {len(row)} fields, header has "
+            raise DataError(f"{path}: line {n} has {len(row)} fields, header has "
                             f"{len(names)}")
         vals = []
         for cell in row:
@@ -124,14 +181,23 @@ def _read_csv(path) -> tuple[list, np.ndarray, dict]:
             try:
                 vals.append(float(cell) if cell else math.nan)
             except ValueError:
-                raise DataError(f"{path}: data line {i}: {cell!r} is not a number") from None
+                raise DataError(f"{path}: line {n}: {cell!r} is not a number") from None
         data.append(vals)
+        lines.append(n)
     if not data:
         raise DataError(f"{path}: header only, no data")
-    return names, np.array(data, dtype=float), meta
+    return names, np.array(data, dtype=float), meta, np.array(lines)
 
 
 # --- spirometry -------------------------------------------------------------------------------
+# the curve fields of each layout, and each field's file column and catalogue signal
+SPIRO_CURVES = {"volume-time": ("t", "expired"), "lung-volume": ("t", "lung_volume"),
+                "flow-volume": ("volume", "flow")}
+SPIRO_COLUMNS = {"t": ("time_s", None), "expired": ("volume_l", "volume"),
+                 "lung_volume": ("lung_volume_l", "volume"), "volume": ("volume_l", "volume"),
+                 "flow": ("flow_l_s", "flow")}
+
+
 @dataclasses.dataclass
 class SpirometryData:
     """A measured forced manoeuvre. Exactly one of the curve layouts is filled in.
@@ -151,36 +217,53 @@ class SpirometryData:
     frc: float | None = None
     predicted_fev1: float | None = None
     source: str = ""
+    lines: np.ndarray | None = dataclasses.field(default=None, repr=False)  # file line of a row
 
     def __post_init__(self):
         self._check()
 
     def _check(self):
         where = self.source or "spirometry data"
-        if self.kind in ("volume-time", "lung-volume"):
-            v = self.expired if self.kind == "volume-time" else self.lung_volume
-            ok = np.isfinite(self.t) & np.isfinite(v)
-            self.t, v = self.t[ok], v[ok]
-            order = np.argsort(self.t, kind="stable")
-            self.t, v = self.t[order], v[order]
-            if self.kind == "volume-time":
-                self.expired = v
-            else:
-                self.lung_volume = v
-            if np.sum(self.t >= 0) < 10 or self.t[-1] < 1.0:
-                raise DataError(f"{where}: needs at least 1 s of the forced expiration "
-                                f"(t >= 0, 10 samples or more)")
-        elif self.kind == "flow-volume":
-            ok = np.isfinite(self.volume) & np.isfinite(self.flow)
-            self.volume, self.flow = self.volume[ok], self.flow[ok]   # file (time) order kept
+        if self.kind not in SPIRO_CURVES:
+            raise DataError(f"{where}: unknown kind {self.kind!r}")
+        fields = SPIRO_CURVES[self.kind]
+        curves = {f: np.asarray(getattr(self, f), dtype=float) for f in fields}
+        for f, v in curves.items():
+            column, signal = SPIRO_COLUMNS[f]
+            if signal:
+                check_measured(where, column, signal, v, self.lines)
+        ok = np.logical_and.reduce([~np.isnan(v) for v in curves.values()])  # missing cells
+        for f, v in curves.items():
+            setattr(self, f, v[ok])                   # file (time) order kept
+        if self.lines is not None:
+            self.lines = np.asarray(self.lines)[ok]
+        if self.kind == "flow-volume":
             if self.volume.size < 10:
                 raise DataError(f"{where}: needs at least 10 flow-volume points")
         else:
-            raise DataError(f"{where}: unknown kind {self.kind!r}")
-        for name in ("tlc", "rv", "frc", "predicted_fev1"):
+            check_times(where, "time_s", self.t, self.lines)
+            if np.sum(self.t >= 0) < 10 or self.t[-1] < 1.0:
+                raise DataError(f"{where}: needs at least 1 s of the forced expiration "
+                                f"(t >= 0, 10 samples or more)")
+        for name, signal in STATIC_SIGNALS.items():
             v = getattr(self, name)
-            if v is not None and not (math.isfinite(v) and v > 0):
-                raise DataError(f"{where}: {name} must be a positive number of litres, got {v}")
+            if v is not None and not (isinstance(v, (int, float)) and v > 0
+                                      and plausible(signal, v)):
+                spec = SIGNALS[signal]
+                raise DataError(f"{where}: {name}_l must be a number of litres in "
+                                f"({max(spec.lo, 0.0):g}, {spec.hi:g}] (the plausible "
+                                f"{signal}), got {v!r}")
+        self._check_manoeuvre(where)
+
+    def _check_manoeuvre(self, where):
+        """A curve that passed the sample checks but holds no forced expiration (a flat line,
+        a few ml of noise) would be fitted as a patient with no vital capacity."""
+        m = self.metrics()
+        for key, signal in (("fvc_l", "fvc"), ("fev1_l", "fev1")):
+            if key in m and not plausible(signal, m[key]):
+                raise DataError(f"{where}: no forced expiration: its {signal.upper()} "
+                                f"{m[key]:.3g} L is outside the plausible range "
+                                f"{range_text(signal)}")
 
     # --- the forced expiration as exhaled volume from time zero -----------------------------
     def expiration(self) -> tuple[np.ndarray, np.ndarray] | None:
@@ -255,11 +338,11 @@ def read_spirometry(path, mapping=None) -> SpirometryData:
             return spirometry_from_recording(load_recording(path, mapping))
         except StreamError as e:
             raise DataError(str(e)) from None
-    names, table, meta = _read_csv(path)
+    names, table, meta, lines = _read_csv(path)
     col = {n: i for i, n in enumerate(names)}
     static = {k[:-2]: meta.get(k) for k in SPIRO_META}
     kw = dict(tlc=static["tlc"], rv=static["rv"], frc=static["frc"],
-              predicted_fev1=static["predicted_fev1"], source=str(path))
+              predicted_fev1=static["predicted_fev1"], source=str(path), lines=lines)
     if "time_s" in col and "lung_volume_l" in col:
         return SpirometryData("lung-volume", t=table[:, col["time_s"]],
                               lung_volume=table[:, col["lung_volume_l"]], **kw)
@@ -317,11 +400,14 @@ def write_spirometry(data: SpirometryData, path, comment: str = "") -> None:
 @dataclasses.dataclass
 class VitalSigns:
     """Vital-sign streams on a common clock: t [s], signal name -> values (NaN = missing),
-    and the inspired O2 fraction at each sample."""
+    and the inspired O2 fraction at each sample. ``lines``: the file line of each sample and
+    ``columns``: signal -> column name in the file, for the error messages."""
     t: np.ndarray
     signals: dict
     fio2: np.ndarray
     source: str = ""
+    lines: np.ndarray | None = dataclasses.field(default=None, repr=False)
+    columns: dict = dataclasses.field(default_factory=dict, repr=False)
 
     def __post_init__(self):
         where = self.source or "vital signs"
@@ -329,17 +415,23 @@ class VitalSigns:
         self.fio2 = np.asarray(self.fio2, dtype=float)
         if self.t.size < 2:
             raise DataError(f"{where}: needs at least two samples")
-        if np.any(np.diff(self.t) < 0):
-            order = np.argsort(self.t, kind="stable")
-            self.t, self.fio2 = self.t[order], self.fio2[order]
-            self.signals = {k: np.asarray(v, dtype=float)[order] for k, v in self.signals.items()}
+        check_times(where, "time_s", self.t, self.lines)
         if not self.signals:
             raise DataError(f"{where}: no vital-sign column (known: "
                             f"{', '.join(VITAL_COLUMNS)})")
+        self.signals = {k: np.asarray(v, dtype=float) for k, v in self.signals.items()}
+        for sig, v in self.signals.items():
+            if sig not in VITAL_SIGNS or v.shape != self.t.shape:
+                raise DataError(f"{where}: {sig!r} is not a vital sign with one value per "
+                                f"time (known: {', '.join(VITAL_SIGNS)})")
+            check_measured(where, self.columns.get(sig, CANONICAL_COLUMN[sig]), sig, v,
+                           self.lines)
         lo, hi = FIO2_RANGE
-        if np.any(~np.isfinite(self.fio2)) or np.any((self.fio2 < lo) | (self.fio2 > hi)):
-            raise DataError(f"{where}: fio2 must be a fraction in [{lo:g}, {hi:g}] on every "
-                            "row (0.21 = room air)")
+        with np.errstate(invalid="ignore"):
+            bad = ~np.isfinite(self.fio2) | (self.fio2 < lo) | (self.fio2 > hi)
+        _first_bad(where, "fio2", bad, self.lines,
+                   lambda i: f"{self.fio2[i]:g} is not a fraction in [{lo:g}, {hi:g}] (needed "
+                             "on every row; 0.21 = room air)")
 
     def segments(self, min_duration: float = 60.0) -> list[tuple[float, float, float]]:
         """(t_start, t_end, fio2) of the runs of constant inspired O2, in time order."""
@@ -360,7 +452,8 @@ class VitalSigns:
             raise DataError(f"{self.source or 'vital signs'}: fewer than 2 samples in "
                             f"[{t_from:g}, {t_to:g}) s")
         return VitalSigns(self.t[sel] - 0.0, {k: v[sel] for k, v in self.signals.items()},
-                          self.fio2[sel], self.source)
+                          self.fio2[sel], self.source,
+                          None if self.lines is None else self.lines[sel], self.columns)
 
 
 def vital_signs_from_recording(rec) -> VitalSigns:
@@ -403,22 +496,22 @@ def read_vital_signs(path, mapping=None) -> VitalSigns:
             return vital_signs_from_recording(load_recording(path, mapping))
         except StreamError as e:
             raise DataError(str(e)) from None
-    names, table, _ = _read_csv(path)
+    names, table, _, lines = _read_csv(path)
     if "time_s" not in names:
         raise DataError(f"{path}: the first column must be time_s (header: {','.join(names)})")
     col = {n: i for i, n in enumerate(names)}
-    signals = {}
+    signals, columns = {}, {}
     for name, i in col.items():
         sig = vital_column_signal(name)
         if sig is None:
             continue
         if sig in signals:
             raise DataError(f"{path}: two columns give {sig}")
-        signals[sig] = table[:, i]
+        signals[sig], columns[sig] = table[:, i], name
     fio2 = table[:, col["fio2"]] if "fio2" in col else np.full(table.shape[0], 0.21)
     if "fio2" in col and np.nanmax(fio2) > 1.0:
         raise DataError(f"{path}: fio2 is a fraction (0.21), not a percentage")
-    return VitalSigns(table[:, col["time_s"]], signals, fio2, str(path))
+    return VitalSigns(table[:, col["time_s"]], signals, fio2, str(path), lines, columns)
 
 
 def write_vital_signs(vs: VitalSigns, path, comment: str = "") -> None:
