@@ -87,6 +87,7 @@ from pathlib import Path
 import yaml
 
 from . import launch as solo
+from .streams.topics import NAMESPACE
 
 HOSTINGS = ("by-kind", "per-patient")
 FLEET_KEYS = {"mode", "rate", "duration", "clock_period", "poll_period", "max_restarts",
@@ -222,7 +223,7 @@ def parse_fleet(data, source: str = "fleet") -> FleetSpec:
                                         bool(entry.get("view", False)))
     remote = (data.get("caseload") or {}).get("also", []) if isinstance(
         data.get("caseload") or {}, dict) else None
-    if not isinstance(remote, list) or not all(isinstance(r, str) and solo._NAMESPACE.match(r)
+    if not isinstance(remote, list) or not all(isinstance(r, str) and NAMESPACE.match(r)
                                                for r in remote):
         raise FleetError(f"{source}: caseload.also must be a list of patient namespaces")
     clash = set(remote) & set(patients)

@@ -40,7 +40,6 @@ import argparse
 import dataclasses
 import importlib.util
 import os
-import re
 import shutil
 import signal
 import subprocess
@@ -97,8 +96,6 @@ def segment_args(name: str, params: dict, restart: int, run_dir: Path) -> list:
     print(f"copd-twin: {what} continues in {seg[key]}", flush=True)
     return ["--params-file", str(pfile)]
 
-
-_NAMESPACE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*(/[A-Za-z][A-Za-z0-9_]*)*$")
 
 
 def add_launch_parser(subparsers) -> argparse.ArgumentParser:
@@ -187,9 +184,11 @@ def check_options(args) -> dict:
     if not RATE_RANGE[0] <= args.rate <= RATE_RANGE[1]:
         raise LaunchError(f"--rate must be in [{RATE_RANGE[0]:g}, {RATE_RANGE[1]:g}] sim s per "
                           f"wall s, got {args.rate:g}")
-    namespace = args.namespace.strip("/")
-    if namespace and not _NAMESPACE.match(namespace):
-        raise LaunchError(f"--namespace '{args.namespace}' is not a valid ROS namespace")
+    from .streams.topics import check_namespace
+    try:
+        namespace = check_namespace(args.namespace)
+    except ValueError as e:
+        raise LaunchError(str(e)) from None
     if args.record and (Path(args.record).exists() or Path(args.record + ".part").exists()):
         raise LaunchError(f"--record: {args.record} exists already")
     if args.observe:

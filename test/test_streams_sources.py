@@ -1,6 +1,9 @@
 """Recordings as readings: the MIMIC-II WFDB fixtures, CSV with mappings, rosbag2/MCAP files."""
+import codecs
 import json
 import math
+import re
+import shutil
 import subprocess
 import textwrap
 
@@ -12,6 +15,7 @@ from streams_helpers import LONG, SHORT, write_bag
 from copd_twin.model.config import ConfigError
 from copd_twin.streams.readings import Reading
 from copd_twin.streams.sources import StreamError, load_mapping, load_recording
+from copd_twin.streams.validate import diagnostic_statuses
 from waiting import scaled
 
 
@@ -156,12 +160,66 @@ def test_csv_waveform_columns_become_batched_readings(tmp_path):
     ("columns: {A: spo2, B: spo2}", "already column A"),
     ("zero_means_missing: maybe", "zero_means_missing"),
     ("[1, 2]", "mapping at the top level"),
+    ("time: {column: [a]}", r"time.column: expected a column name, got list \['a'\]"),
+    ("time: {column: t, unit: [s]}", "time.unit: expected a unit name"),
+    ("columns: {SpO2: {signal: spo2, unit: {a: 1}}}", "columns.SpO2.unit: expected a unit"),
+    ("columns: {1.5: spo2}", "columns.1.5: expected a column name, got float"),
+    ("ignore: [[a, b]]", "ignore: expected a column name, got list"),
 ])
 def test_mapping_errors_name_the_key(tmp_path, text, match):
     m = tmp_path / "m.yaml"
     m.write_text(text)
     with pytest.raises(ConfigError, match=match):
         load_mapping(m)
+
+
+def test_mapping_column_names_may_be_integers(tmp_path):
+    f, m = tmp_path / "i.csv", tmp_path / "m.yaml"
+    f.write_text("0,2024\n0,97\n1,96\n")                  # a header of numbers
+    m.write_text("time: {column: 0}\ncolumns: {2024: spo2}\n")
+    assert values(load_recording(f, m), "spo2") == [(0.0, 97.0), (1.0, 96.0)]
+
+
+GOOD_ROWS = "".join(f"{t},97,{70 + t}\n" for t in (0, 1, 2))
+
+
+def test_csv_one_wrong_time_loses_only_its_row(tmp_path):
+    f = tmp_path / "spike.csv"
+    f.write_text("t,SpO2,HR\n" + GOOD_ROWS + "99999,97,99\n" +
+                 "".join(f"{t},97,{70 + t}\n" for t in range(3, 8)))
+    rec = load_recording(f)
+    snap = rec.counts.snapshot()
+    assert snap["accepted"] == {"spo2": 8, "heart_rate": 8}
+    assert snap["rejected"] == {"spo2": {"out_of_order": 1}, "heart_rate": {"out_of_order": 1}}
+    assert snap["flagged"] == {}                         # the 99999 s "gap" was never there
+    assert values(rec, "heart_rate") == [(float(t), 70.0 + t) for t in range(8)]
+    status = {d["name"]: d for d in diagnostic_statuses(rec.counts, "replay")}
+    assert status["replay/heart_rate"]["message"] == "8 accepted, 1 rejected (out_of_order 1)"
+
+
+@pytest.mark.parametrize("encoding", ["utf-16", "utf-16-le", "utf-16-be", "utf-32",
+                                      "utf-8-sig"])
+def test_csv_in_unicode_with_a_byte_order_mark(tmp_path, encoding):
+    f = tmp_path / "u.csv"
+    bom = {"utf-16-le": codecs.BOM_UTF16_LE, "utf-16-be": codecs.BOM_UTF16_BE}.get(encoding, b"")
+    f.write_bytes(bom + "t,SpO2,HR\n0,97,70\n1,96.5,71\n".encode(encoding))
+    rec = load_recording(f)
+    assert rec.counts.snapshot()["accepted"] == {"spo2": 2, "heart_rate": 2}
+    assert values(rec, "spo2") == [(0.0, 97.0), (1.0, 96.5)]
+
+
+@pytest.mark.parametrize("fs", ["nan", "-1", "0", "1e3", "abc/125"])
+def test_wfdb_unreadable_sampling_frequency_is_refused(tmp_path, fs):
+    for f in (SHORT, SHORT.parent / "3234460n.dat"):
+        shutil.copy(f, tmp_path / f.name)
+    hea = tmp_path / SHORT.name
+    lines = hea.read_text().splitlines(keepends=True)
+    name, n_sig, _fs, *rest = lines[0].split()
+    hea.write_text(" ".join([name, n_sig, fs, *rest]) + "\n" + "".join(lines[1:]))
+    with pytest.raises(StreamError, match=f"sampling frequency '{re.escape(fs.split('/')[0])}'"):
+        load_recording(hea)
+    hea.write_text(" ".join([name, n_sig, "1/125", *rest]) + "\n" + "".join(lines[1:]))
+    assert load_recording(hea).readings[-1].t == pytest.approx(71.0)   # 72 at 1 Hz
 
 
 def test_unreadable_files_are_one_line_errors(tmp_path):

@@ -74,6 +74,36 @@ def test_time_reasons():
     assert sum(snap["rejected"]["heart_rate"].values()) == 5
 
 
+def test_a_wrong_time_in_a_whole_file_is_the_one_rejected():
+    t = [0, 1, 2, 99999, 3, 4, 5, 6, 7]
+    live = Validator().check("spo2", t, [97.0] * 9)               # a stream cannot look ahead
+    assert live.reasons == [""] * 4 + ["out_of_order"] * 5
+    val = Validator()
+    c = val.check("spo2", t, [97.0] * 9, whole_file=True)
+    assert c.reasons == ["", "", "", "out_of_order"] + [""] * 5
+    assert c.flags == [()] * 9                                     # no gap: 99999 is gone
+    assert val.counts.snapshot()["accepted"] == {"spo2": 8}
+    assert val.counts.snapshot()["rejected"] == {"spo2": {"out_of_order": 1}}
+
+
+@pytest.mark.parametrize("t, reasons", [
+    ([0, 1, 4, 3.5, 5], ["", "", "", "out_of_order", ""]),        # a tie: as a live stream
+    ([5, 0, 1, 2, 3], ["out_of_order", "", "", "", ""]),          # a wrong first time
+    ([0, 1, 1, 2, 0.5, 3], ["", "", "duplicate", "", "out_of_order", ""]),
+    ([0, 1, 2, 3, 1e-9 + 3, 4], ["", "", "", "", "duplicate", ""]),  # within TIME_EPS
+])
+def test_whole_file_order_keeps_the_longest_ordered_run(t, reasons):
+    c = Validator().check("heart_rate", t, [70.0] * len(t), whole_file=True)
+    assert c.reasons == reasons
+
+
+def test_whole_file_order_leaves_value_and_time_reasons_alone():
+    t = [0.0, 1.0, math.nan, 50.0, 2.0, 3.0]
+    v = [70.0, 70.0, 70.0, math.nan, 70.0, 70.0]              # 50: rejected already (nan)
+    c = Validator().check("heart_rate", t, v, whole_file=True)
+    assert c.reasons == ["", "", "bad_time", "nan", "", ""]
+
+
 def test_rejected_samples_do_not_move_the_stream_on():
     val = Validator()
     val.check("heart_rate", 5.0, 70.0)

@@ -62,8 +62,16 @@ def add_replay_parser(subparsers) -> argparse.ArgumentParser:
     return p
 
 
+FLOAT_OPTIONS = ("rate", "start", "wait", "duration", "idle_timeout")
+
+
 def check_args(args) -> None:
-    if not (math.isfinite(args.rate) and args.rate > 0):
+    from ..streams.topics import check_namespace
+    for name in FLOAT_OPTIONS:      # argparse's float() takes 'nan' and 'inf'
+        v = getattr(args, name)
+        if v is not None and not math.isfinite(v):
+            raise ValueError(f"--{name.replace('_', '-')} must be a finite number, got {v:g}")
+    if not args.rate > 0:
         raise ValueError(f"--rate must be positive, got {args.rate:g}")
     if args.align == "keep" and (args.rate != 1.0 or args.start is not None):
         raise ValueError("--align keep keeps the file's times: no --rate or --start with it")
@@ -71,6 +79,9 @@ def check_args(args) -> None:
         raise ValueError(f"--duration must be positive, got {args.duration:g}")
     if not args.wait >= 0:
         raise ValueError(f"--wait must be >= 0, got {args.wait:g}")
+    if not args.idle_timeout > 0:
+        raise ValueError(f"--idle-timeout must be positive, got {args.idle_timeout:g}")
+    check_namespace(args.namespace)          # before rclpy, whose RCLError is a traceback
 
 
 def summary(rec) -> dict:

@@ -14,6 +14,7 @@ ROS-free modules (unit-testable without DDS):
 - :mod:`.observer`  validation + prediction + residuals + alerts for one patient
 - :mod:`.drive`     measured inputs that replace simulated ones (FiO2, arterial gases)
 - :mod:`.msgtypes`  the type store of the recordings (rosbags, from the .msg text)
+- :mod:`.bagfile`   opening a rosbag2 recording, an MCAP cut short by a killed writer too
 - :mod:`.sdc`       IEEE 11073 SDC metrics as readings: nomenclature codes and units, the
                     twin's clock (no network)
 - :mod:`.sdc_consumer` the sdc11073 side: TLS contexts, WS-Discovery, a subscription

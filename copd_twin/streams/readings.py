@@ -86,13 +86,15 @@ def readings_from_columns(columns: list, validator: Validator, source: str = "")
     """Validate the columns of a file and assemble them into readings in file order.
 
     ``columns``: :class:`~copd_twin.streams.sources.Column` objects (one signal each, the values
-    the reader could parse). Scalars of one row and one device make one reading; consecutive,
-    evenly spaced waveform samples of one column make readings of up to WAVEFORM_BATCH s.
+    the reader could parse), each checked as a whole file (a wrong time stamp is rejected, not
+    the good samples after it). Scalars of one row and one device make one reading;
+    consecutive, evenly spaced waveform samples of one column make readings of up to
+    WAVEFORM_BATCH s.
     """
     rows = {}          # (first row, device, waveform field or "") -> Reading
     for col in columns:
         checked = validator.check(col.signal, col.t[col.usable], col.values[col.usable],
-                                  unit=col.unit, zero_missing=col.zero_missing)
+                                  unit=col.unit, zero_missing=col.zero_missing, whole_file=True)
         rows_used = col.row[col.usable]
         device, field = SIGNAL_DEVICE[col.signal]
         if SIGNALS[col.signal].waveform:

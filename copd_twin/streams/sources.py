@@ -26,17 +26,21 @@ map to no signal are reported as ``unknown_column:<name>`` with the number of va
 
 from __future__ import annotations
 
+import codecs
+import contextlib
 import csv
 import dataclasses
 import datetime as _dt
 import io
 import math
+import re
 from pathlib import Path
 
 import numpy as np
 
 from ..measures.catalogue import SIGNALS, signal_for_name, unit_factor, with_overrides
 from ..model.config import ConfigError, _read_yaml
+from .bagfile import McapRecords, messages_of, open_bag
 from .msgtypes import typestore
 from .readings import Reading, check_reading, readings_from_columns
 from .spec import DEVICES, SIGNAL_DEVICE
@@ -108,8 +112,9 @@ def load_mapping(path: str | Path) -> Mapping:
     bad = set(time) - {"column", "unit", "period"}
     if bad:
         raise StreamError(f"{where}: time: unknown key(s) {sorted(bad)}")
-    m.time_column = time.get("column")
-    m.time_unit = str(time.get("unit", "s"))
+    if time.get("column") is not None:
+        m.time_column = _column_name(time["column"], f"{where}: time.column")
+    m.time_unit = _text(time.get("unit", "s"), f"{where}: time.unit")
     if m.time_unit not in TIME_UNITS and m.time_unit != "datetime":
         raise StreamError(f"{where}: time.unit {m.time_unit!r}: use one of "
                           f"{', '.join(list(TIME_UNITS) + ['datetime'])}")
@@ -143,6 +148,7 @@ def load_mapping(path: str | Path) -> Mapping:
             spec = {"signal": spec}
         if not isinstance(spec, dict) or "signal" not in spec or set(spec) - {"signal", "unit"}:
             raise StreamError(f"{where}: columns.{name}: expected {{signal: NAME, unit: UNIT}}")
+        name = _column_name(name, f"{where}: columns.{name}")
         sig = _check_signal(spec["signal"], f"{where}: columns.{name}.signal")
         if sig in seen:
             raise StreamError(f"{where}: columns.{name}: signal {sig} is already column "
@@ -150,16 +156,33 @@ def load_mapping(path: str | Path) -> Mapping:
         seen[sig] = name
         unit = spec.get("unit")
         if unit is not None:
+            unit = _text(unit, f"{where}: columns.{name}.unit")
             try:
-                unit_factor(sig, str(unit))
+                unit_factor(sig, unit)
             except ValueError as e:
                 raise StreamError(f"{where}: columns.{name}.unit: {e}") from None
-        m.columns[str(name)] = ColumnMap(sig, None if unit is None else str(unit))
+        m.columns[name] = ColumnMap(sig, unit)
     ign = d.get("ignore", []) or []
     if not isinstance(ign, list):
         raise StreamError(f"{where}: ignore: expected a list of column names")
-    m.ignore = frozenset(str(c) for c in ign)
+    m.ignore = frozenset(_column_name(c, f"{where}: ignore") for c in ign)
     return m
+
+
+def _column_name(name, where: str) -> str:
+    """A column named in a mapping: text, or an integer (YAML reads a header 2024 as one)."""
+    if isinstance(name, bool) or not isinstance(name, (str, int)):
+        raise StreamError(f"{where}: expected a column name, got {type(name).__name__} "
+                          f"{name!r}")
+    return str(name)
+
+
+def _text(value, where: str) -> str:
+    """A unit named in a mapping (text; not a list or a mapping that str() would mangle)."""
+    if not isinstance(value, str):
+        raise StreamError(f"{where}: expected a unit name, got {type(value).__name__} "
+                          f"{value!r}")
+    return value
 
 
 def _check_signal(sig, where: str) -> str:
@@ -209,12 +232,28 @@ def recording_kind(path: Path) -> str:
 
 # --- CSV ----------------------------------------------------------------------------------------
 
+# byte-order marks of the Unicode text a spreadsheet or iconv writes (UTF-32's first: its
+# little-endian mark starts with UTF-16's)
+_BOMS = ((codecs.BOM_UTF32_LE, "utf-32"), (codecs.BOM_UTF32_BE, "utf-32"),
+         (codecs.BOM_UTF8, "utf-8-sig"), (codecs.BOM_UTF16_LE, "utf-16"),
+         (codecs.BOM_UTF16_BE, "utf-16"))
+
+
 def _read_text(path: Path) -> str:
     try:
         data = path.read_bytes()
     except OSError as e:
         raise StreamError(f"{path}: cannot read ({e.strerror})") from None
-    return data.replace(b"\x00", b"").decode("utf-8", errors="replace").lstrip("\ufeff")
+    return _decode(data)
+
+
+def _decode(data: bytes) -> str:
+    """Text of a stream file: UTF-16/32 or UTF-8 by its byte-order mark, else UTF-8; NUL
+    characters (padding of some devices' logs) dropped."""
+    encoding = next((enc for bom, enc in _BOMS if data.startswith(bom)), None)
+    if encoding is None:
+        return data.replace(b"\x00", b"").decode("utf-8", errors="replace")
+    return data.decode(encoding, errors="replace").replace("\x00", "")
 
 
 def _parse_number(text: str):
@@ -327,6 +366,9 @@ def _split(line: str, delim: str):
 
 # --- WFDB ---------------------------------------------------------------------------------------
 
+_WFDB_NUMBER = re.compile(r"\d+\.?\d*|\.\d+")     # the frequency as wfdb parses it
+
+
 def read_wfdb(path: Path, m: Mapping | None, counts: Counts) -> tuple:
     """Columns of a WFDB record (header + signal files); unmapped channels are counted."""
     import wfdb
@@ -336,6 +378,7 @@ def read_wfdb(path: Path, m: Mapping | None, counts: Counts) -> tuple:
         if len(heads) != 1:
             raise StreamError(f"{path}: open the record by its .hea header")
         record = heads[0].with_suffix("")
+    _check_sampling_frequency(Path(f"{record}.hea"))
     try:
         rec = wfdb.rdrecord(str(record))
     except Exception as e:       # wfdb raises many types on damaged files
@@ -371,6 +414,23 @@ def read_wfdb(path: Path, m: Mapping | None, counts: Counts) -> tuple:
     return columns, 0.0
 
 
+def _check_sampling_frequency(header: Path) -> None:
+    """Refuse a record line whose sampling frequency is there but not a positive number:
+    wfdb would read the record at its default 250 Hz (the record line: NAME[/SEGMENTS]
+    N_SIGNALS [FS[/COUNTER_FREQ[(BASE)]] ...])."""
+    if not header.is_file():
+        return                       # wfdb says what is missing
+    line = next((ln for ln in _read_text(header).splitlines()
+                 if ln.strip() and not ln.lstrip().startswith("#")), "")
+    fields = line.split()
+    if len(fields) < 3 or not fields[1].isdigit():   # no frequency (250 Hz by the format), or
+        return                                       # no record line: wfdb's to report
+    text = fields[2].split("/")[0].split("(")[0]
+    if not (_WFDB_NUMBER.fullmatch(text) and float(text) > 0):   # wfdb reads '1e3' as 1
+        raise StreamError(f"{header}: sampling frequency {text!r} in the record line is not "
+                          f"a positive decimal number (samples per second)")
+
+
 def _safe_text(path: Path) -> str:
     try:
         return path.read_text(errors="replace")
@@ -387,31 +447,38 @@ def read_bag(path: Path, counts: Counts):
     """Readings of every measurement message in a rosbag2 (MCAP or SQLite3) file, in log order.
 
     Other topics are noted as ``other_topic:<topic>``; messages that do not deserialize as
-    ``malformed_message:<topic>``.
+    ``malformed_message:<topic>``. Of an MCAP whose writer was killed, the complete messages
+    are read (:mod:`.bagfile`), noted as ``truncated:messages_recovered``.
     """
-    from rosbags.highlevel import AnyReader
-    store = typestore()
     src = path.name
     out = []
+    with bag_errors(path), open_bag(path, typestore()) as reader:
+        conns = [c for c in reader.connections if c.msgtype in _TYPE_DEVICE]
+        for c in reader.connections:
+            if c.msgtype not in _TYPE_DEVICE:
+                counts.note(src, f"other_topic:{c.topic}", c.msgcount)
+        for conn, _t, raw in messages_of(reader, conns):
+            try:
+                msg = reader.deserialize(raw, conn.msgtype)
+            except Exception:
+                counts.note(src, f"malformed_message:{conn.topic}")
+                continue
+            out.append(reading_from_message(_TYPE_DEVICE[conn.msgtype], msg))
+        if isinstance(reader, McapRecords):
+            counts.note(src, "truncated:messages_recovered", reader.recovered)
+    return out
+
+
+@contextlib.contextmanager
+def bag_errors(path: Path):
+    """A bag that cannot be read is a StreamError (rosbags and mcap raise their own types)."""
     try:
-        with AnyReader([path], default_typestore=store) as reader:
-            conns = [c for c in reader.connections if c.msgtype in _TYPE_DEVICE]
-            for c in reader.connections:
-                if c.msgtype not in _TYPE_DEVICE:
-                    counts.note(src, f"other_topic:{c.topic}", c.msgcount)
-            for conn, _t, raw in reader.messages(connections=conns):
-                try:
-                    msg = reader.deserialize(raw, conn.msgtype)
-                except Exception:
-                    counts.note(src, f"malformed_message:{conn.topic}")
-                    continue
-                out.append(reading_from_message(_TYPE_DEVICE[conn.msgtype], msg))
+        yield
     except StreamError:
         raise
-    except Exception as e:       # rosbags raises its own error types on damaged bags
+    except Exception as e:
         raise StreamError(f"{path}: cannot read rosbag2 file ({type(e).__name__}: "
                           f"{str(e).splitlines()[0] if str(e) else 'damaged'})") from None
-    return out
 
 
 def reading_from_message(device: str, msg) -> Reading:

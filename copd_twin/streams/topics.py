@@ -27,8 +27,14 @@ namespace). The observer reads the twin's ``process/monitor``, ``actuator/monito
 
 from __future__ import annotations
 
+import re
+
 from ..measures.catalogue import DERIVED, SIGNALS
 from .spec import DEVICES, SIGNAL_DEVICE
+
+# a patient's (twin's) ROS namespace, without its leading '/': here, below both the launcher
+# and the nodes' commands (replay), so that every command refuses the same names
+NAMESPACE = re.compile(r"^[A-Za-z][A-Za-z0-9_]*(/[A-Za-z][A-Za-z0-9_]*)*$")
 
 ALERTS_TOPIC = "alerts"
 FIT_ESTIMATES_TOPIC = "fit/estimates"   # diagnostic_msgs/DiagnosticArray, the fit node's updates
@@ -41,6 +47,15 @@ DRIVEN_SETTINGS = {"fio2": ("inspired_o2", DRIVE_FIO2_TOPIC),
                    "fico2": ("inspired_co2", DRIVE_FICO2_TOPIC)}
 DRIVEN_GASES_TOPIC = "blood_gases_driven"
 DIAGNOSTICS_TOPIC = "diagnostics"
+
+
+def check_namespace(namespace: str) -> str:
+    """``--namespace NS`` without its '/' ends; ValueError (one line) if ROS would refuse it
+    (rclpy raises only once a node is created)."""
+    ns = namespace.strip("/")
+    if ns and not NAMESPACE.match(ns):
+        raise ValueError(f"--namespace '{namespace}' is not a valid ROS namespace")
+    return ns
 
 
 def observation_topic(signal: str) -> str:

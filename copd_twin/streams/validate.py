@@ -6,7 +6,9 @@ stops at the first failure (exactly one reason per rejected sample):
 
 1. time: not finite (``bad_time``), too far ahead of / behind the clock (``time_future``,
    ``time_too_old``), before the stream's last accepted sample (``out_of_order``), at the same
-   time (``duplicate``);
+   time (``duplicate``); for a whole file (``whole_file``) ``out_of_order`` is judged on all
+   of it: the samples off its longest time-ordered run (one wrong time stamp) are rejected,
+   not every good sample after them, as a live stream must;
 2. value: ``nan`` (the messages' "not measured"), ``inf``, ``zero_missing``; then the declared
    unit is converted and the heuristic applied (flag ``unit_converted``); ``negative`` (below 0
    for a signal whose range starts at 0 or above), ``out_of_range``.
@@ -20,6 +22,7 @@ Readers add their own reasons for values that never became numbers (``empty``, `
 
 from __future__ import annotations
 
+import bisect
 import collections
 import dataclasses
 import math
@@ -112,11 +115,14 @@ class Validator:
         self.streams = collections.defaultdict(StreamState)
 
     def check(self, signal: str, t, values, unit: str | None = None,
-              clock: float | None = None, zero_missing: bool | None = None) -> Checked:
+              clock: float | None = None, zero_missing: bool | None = None,
+              whole_file: bool = False) -> Checked:
         """Check samples ``values`` at times ``t`` (arrays or scalars) of ``signal``.
 
         ``unit``: the declared unit (None = canonical); ``clock``: the current time of the
-        twin's clock (None: no clock check); ``zero_missing`` overrides the spec's.
+        twin's clock (None: no clock check); ``zero_missing`` overrides the spec's;
+        ``whole_file``: the samples are all a file has of the signal, so a time that breaks
+        the order of the others is the one rejected (see :func:`off_longest_run`).
         """
         spec = self.signals[signal]
         zero_missing = spec.zero_missing if zero_missing is None else zero_missing
@@ -152,6 +158,9 @@ class Validator:
             reasons[finite & (t > clock + spec.max_future)] = "time_future"
             reasons[finite & (t < clock - spec.max_past)] = "time_too_old"
         state = self.streams[signal]
+        if whole_file:
+            candidate = (reasons == "") & (t > state.last_t - TIME_EPS)
+            reasons[np.flatnonzero(candidate)[off_longest_run(t[candidate])]] = "out_of_order"
         flags = [()] * n
         for i in range(n):
             reasons[i], flags[i] = self._order(state, spec, t[i], reasons[i], bool(converted[i]))
@@ -203,7 +212,7 @@ class Validator:
     def _order(state, spec, t: float, reason: str, converted: bool) -> tuple:
         """(reason, flags) of a sample after its value and clock checks, in stream order;
         an accepted sample moves the stream on (last time, typical interval)."""
-        if reason in ("bad_time", "time_future", "time_too_old"):
+        if reason in ("bad_time", "time_future", "time_too_old", "out_of_order"):
             return reason, ()
         if t < state.last_t - TIME_EPS:
             return "out_of_order", ()
@@ -239,6 +248,31 @@ class Validator:
             return math.inf
         return max(spec.stale_after, STALE_FACTOR * typical) if math.isfinite(typical) \
             else spec.stale_after
+
+
+def off_longest_run(t: np.ndarray) -> np.ndarray:
+    """Indices of the times ``t`` off their longest non-decreasing subsequence (times closer
+    than TIME_EPS count as equal: duplicates are not out of order); of several longest ones,
+    the one with the earliest samples, so a tie keeps what a live stream would."""
+    key = np.round(np.asarray(t, dtype=float) / TIME_EPS)
+    if key.size < 2 or np.all(np.diff(key) >= 0):      # the usual file: in order
+        return np.zeros(0, dtype=int)
+    keys = key.tolist()              # (plain floats: bisect on numpy scalars is slow)
+    # longest[i]: length of the longest non-decreasing run from sample i on; read backwards
+    # such a run is non-decreasing in -key (patience sorting: tails[k] ends the best k+1 run)
+    longest = [0] * len(keys)
+    tails = []
+    for i in range(len(keys) - 1, -1, -1):
+        pos = bisect.bisect_right(tails, -keys[i])
+        tails[pos:pos + 1] = [-keys[i]]
+        longest[i] = pos + 1
+    # take the earliest sample that can still start a run of the remaining length
+    keep = np.zeros(len(keys), dtype=bool)
+    need, last = len(tails), -math.inf
+    for i, k in enumerate(keys):
+        if need and longest[i] == need and k >= last:
+            keep[i], need, last = True, need - 1, k
+    return np.flatnonzero(~keep)
 
 
 def diagnostic_statuses(counts: Counts, prefix: str, hardware_id: str = "",

@@ -203,7 +203,8 @@ def cmd_view(args, out=sys.stdout) -> int:
         rec = open_recording(connect=server.grpc_url if server else None, save=args.save)
         kw = {} if args.viz_rate is None else {"rate_hz": args.viz_rate}
         log = TwinLogger(rec, **kw)
-        n = replay_mcap(str(path), log, args.namespace)
+        n = replay_mcap(str(path), log, args.namespace,
+                        warn=lambda line: print(f"copd-twin view: {line}", file=out, flush=True))
         log.close()
         rr.disconnect(recording=rec)
         print(f"copd-twin view: replayed {n} messages of {path}" +

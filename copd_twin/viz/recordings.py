@@ -2,7 +2,8 @@
 in-process run / :class:`~copd_twin.model.loop.Trace`.
 
 An MCAP is read with ``rosbags`` (``AnyReader``; the copd_twin_msgs types registered from their
-.msg files, or taken from the bag) and every message goes through the same
+.msg files, or taken from the bag), or record by record if its writer was killed
+(:mod:`copd_twin.streams.bagfile`), and every message goes through the same
 :mod:`.from_messages` functions as in the live ``viz`` node, so a replay looks like the live view.
 """
 
@@ -60,14 +61,21 @@ def detect_namespace(topics) -> str:
 
 
 def replay_mcap(path: str, log: TwinLogger, namespace: str | None = None,
-                progress=None) -> int:
-    """Log every twin message of the MCAP at ``path``; return the number of messages."""
-    from rosbags.highlevel import AnyReader
-    store = _typestore()
-    kw = {"default_typestore": store} if store is not None else {}
+                progress=None, warn=None) -> int:
+    """Log every twin message of the MCAP at ``path``; return the number of messages.
+
+    Of a file cut short (a killed recorder), the complete messages are logged and ``warn``
+    (if given) is called with one line saying so. A file that cannot be read at all is a
+    StreamError (one line).
+    """
+    from ..streams.bagfile import McapRecords, messages_of, open_bag
+    from ..streams.sources import bag_errors
     units = messages.stream_units()
     count = 0
-    with AnyReader([Path(path)], **kw) as reader:
+    with bag_errors(Path(path)), open_bag(path, _typestore()) as reader:
+        if warn and isinstance(reader, McapRecords):
+            warn(f"{path}: truncated, {reader.truncated}: replaying the {reader.recovered} "
+                 f"complete messages before the cut")
         ns = detect_namespace(c.topic for c in reader.connections) if namespace is None \
             else namespace
         wanted = {}
@@ -76,7 +84,7 @@ def replay_mcap(path: str, log: TwinLogger, namespace: str | None = None,
             if kind is not None:
                 wanted[c.id] = kind
         conns = [c for c in reader.connections if c.id in wanted]
-        for conn, timestamp, raw in reader.messages(connections=conns):
+        for conn, timestamp, raw in messages_of(reader, conns):
             kind, key = wanted[conn.id]
             if kind in messages.RAW_KINDS:
                 messages.log_raw(log, kind, key, raw)
