@@ -8,6 +8,7 @@ raises :class:`ConfigError` with one line naming the file, the key and the allow
 
 from __future__ import annotations
 
+import codecs
 import math
 import os
 import sys
@@ -63,16 +64,21 @@ class _UniqueKeyLoader(yaml.SafeLoader):
         return super().construct_mapping(node, deep=deep)
 
 
+# byte-order marks of the Unicode text an editor, a spreadsheet or iconv writes (UTF-32's
+# first: its little-endian mark starts with UTF-16's)
+BOMS = ((codecs.BOM_UTF32_LE, "utf-32"), (codecs.BOM_UTF32_BE, "utf-32"),
+        (codecs.BOM_UTF8, "utf-8-sig"), (codecs.BOM_UTF16_LE, "utf-16"),
+        (codecs.BOM_UTF16_BE, "utf-16"))
+
+
+def bom_encoding(raw: bytes) -> str | None:
+    """The codec named by the byte-order mark ``raw`` starts with (None: no mark)."""
+    return next((codec for bom, codec in BOMS if raw.startswith(bom)), None)
+
+
 def _yaml_text(raw: bytes, path) -> str:
-    """A YAML file's text: UTF-8 (with or without its byte-order mark) or, by their marks,
-    UTF-16 and UTF-32 (what some editors and spreadsheet exports write)."""
-    for bom, codec in ((b"\xff\xfe\x00\x00", "utf-32"), (b"\x00\x00\xfe\xff", "utf-32"),
-                       (b"\xff\xfe", "utf-16"), (b"\xfe\xff", "utf-16"),
-                       (b"\xef\xbb\xbf", "utf-8-sig")):
-        if raw.startswith(bom):
-            break
-    else:
-        codec = "utf-8"
+    """A YAML file's text: UTF-8, or UTF-16/32 by their byte-order marks."""
+    codec = bom_encoding(raw) or "utf-8"
     try:
         return raw.decode(codec)
     except UnicodeDecodeError as e:

@@ -26,7 +26,6 @@ map to no signal are reported as ``unknown_column:<name>`` with the number of va
 
 from __future__ import annotations
 
-import codecs
 import contextlib
 import csv
 import dataclasses
@@ -39,7 +38,7 @@ from pathlib import Path
 import numpy as np
 
 from ..measures.catalogue import SIGNALS, signal_for_name, unit_factor, with_overrides
-from ..model.config import ConfigError, _read_yaml
+from ..model.config import ConfigError, _read_yaml, bom_encoding
 from .bagfile import McapRecords, messages_of, open_bag
 from .msgtypes import typestore
 from .readings import Reading, check_reading, readings_from_columns
@@ -232,13 +231,6 @@ def recording_kind(path: Path) -> str:
 
 # --- CSV ----------------------------------------------------------------------------------------
 
-# byte-order marks of the Unicode text a spreadsheet or iconv writes (UTF-32's first: its
-# little-endian mark starts with UTF-16's)
-_BOMS = ((codecs.BOM_UTF32_LE, "utf-32"), (codecs.BOM_UTF32_BE, "utf-32"),
-         (codecs.BOM_UTF8, "utf-8-sig"), (codecs.BOM_UTF16_LE, "utf-16"),
-         (codecs.BOM_UTF16_BE, "utf-16"))
-
-
 def _read_text(path: Path) -> str:
     try:
         data = path.read_bytes()
@@ -250,7 +242,7 @@ def _read_text(path: Path) -> str:
 def _decode(data: bytes) -> str:
     """Text of a stream file: UTF-16/32 or UTF-8 by its byte-order mark, else UTF-8; NUL
     characters (padding of some devices' logs) dropped."""
-    encoding = next((enc for bom, enc in _BOMS if data.startswith(bom)), None)
+    encoding = bom_encoding(data)
     if encoding is None:
         return data.replace(b"\x00", b"").decode("utf-8", errors="replace")
     return data.decode(encoding, errors="replace").replace("\x00", "")
