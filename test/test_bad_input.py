@@ -32,6 +32,15 @@ def _one_line_error(res, *words, code=2):
     return line
 
 
+def _refused(load, path, text, words):
+    """``load`` of a file holding ``text`` fails with one message naming the file and words."""
+    path.write_text(text)
+    with pytest.raises(ConfigError) as e:
+        load(str(path))
+    for w in [str(path), *words]:
+        assert w in str(e.value), str(e.value)
+
+
 @pytest.mark.parametrize("text, words", [
     ("lungs: {R: 2.0}\nlungs: {E_T: 3.0}\n", ["key 'lungs' appears twice", "line 2"]),
     ("lungs: {R: 1.0e300}\n", ["lungs.R", "1.0e+3"]),                    # YAML 1.1 reads text
@@ -41,13 +50,7 @@ def _one_line_error(res, *words, code=2):
     ("oscillator: {b: 1.0e+3}\n", ["oscillator.b", "range"]),
 ])
 def test_parameter_files_refused_with_the_key_named(tmp_path, text, words):
-    f = tmp_path / "p.yaml"
-    f.write_text(text)
-    with pytest.raises(ConfigError) as e:
-        load_params(str(f))
-    for w in words:
-        assert w in str(e.value)
-    assert str(f) in str(e.value)
+    _refused(load_params, tmp_path / "p.yaml", text, words)
 
 
 def test_utf16_and_bom_files_are_read(tmp_path):
@@ -75,12 +78,7 @@ def test_utf16_and_bom_files_are_read(tmp_path):
     ("spirometry: {forced: 3}", ["scenario.spirometry.forced", "< 0"]),
 ])
 def test_scenario_files_refused_with_the_key_named(tmp_path, text, words):
-    f = tmp_path / "s.yaml"
-    f.write_text(text)
-    with pytest.raises(ConfigError) as e:
-        load_scenario(str(f))
-    for w in words:
-        assert w in str(e.value), str(e.value)
+    _refused(load_scenario, tmp_path / "s.yaml", text, words)
 
 
 def test_a_manoeuvre_the_run_reaches_is_accepted():
