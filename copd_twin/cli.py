@@ -183,7 +183,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    return run_command(build_parser().parse_args(argv))
+    try:
+        args = build_parser().parse_args(argv)
+    except KeyboardInterrupt:         # Ctrl-C while the subcommands' modules load
+        print("copd-twin: interrupted", file=sys.stderr)
+        return 130
+    return run_command(args)
 
 
 if __name__ == "__main__":

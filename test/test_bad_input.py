@@ -190,3 +190,23 @@ def test_cohort_sizes_refused_with_the_key_named(tmp_path):
     f = tmp_path / "c.yaml"
     f.write_text("n: 1" + "0" * 400 + "\nparameters: {}\n")
     _one_line_error(_cli("cohort", str(f)), "n", "too large")
+
+
+def test_a_node_interrupted_while_it_starts_prints_one_line():
+    # as in ``python -m copd_twin.nodes.X``: the package is imported while argv[0] is "-m"
+    code = ("import sys; sys.argv = ['-m']\nimport copd_twin.nodes\n"
+            "raise KeyboardInterrupt")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=scaled(60))
+    assert res.returncode != 0
+    assert "Traceback" not in res.stderr and "interrupted while starting" in res.stderr
+
+
+def test_ctrl_c_while_the_cli_loads_is_one_line(monkeypatch, capsys):
+    from copd_twin import cli
+
+    def interrupted():
+        raise KeyboardInterrupt
+    monkeypatch.setattr(cli, "build_parser", interrupted)
+    assert cli.main(["simulate"]) == 130
+    assert capsys.readouterr().err.strip() == "copd-twin: interrupted"

@@ -18,3 +18,20 @@
 
 The protocol (topics, QoS, handshake, deadlines) is described in :mod:`.protocol`.
 """
+
+import sys
+
+
+def _quiet_interrupt(exc_type, exc, tb, _default=sys.excepthook):
+    """A node process stopped (Ctrl-C, the launcher's teardown) before its own signal handling
+    is in place, e.g. while it imports rclpy: one line instead of the import's traceback."""
+    if issubclass(exc_type, KeyboardInterrupt):
+        print("interrupted while starting", file=sys.stderr)
+        return
+    _default(exc_type, exc, tb)
+
+
+# only in a node's own process (``python -m copd_twin.nodes.X``: while the module is located,
+# the package is imported with sys.argv[0] == "-m"), never in a process that imports nodes
+if sys.argv[:1] == ["-m"]:
+    sys.excepthook = _quiet_interrupt
