@@ -67,17 +67,21 @@ def test_replay_check_reads_a_truncated_recording(killed_recording, capsys):
     assert info["notes"]["killed.mcap"] == {"truncated:messages_recovered": N}
 
 
-def test_view_replays_a_truncated_recording(killed_recording, tmp_path):
+def _view(path, out_rrd) -> str:
+    """``copd-twin view PATH --save OUT_RRD``: its output (exit 0 asserted)."""
     pytest.importorskip("rerun")
     from copd_twin.viz.cli import add_view_parser, cmd_view
     parser = argparse.ArgumentParser(prog="copd-twin")
     add_view_parser(parser.add_subparsers(dest="command", required=True))
-    out_rrd = tmp_path / "out.rrd"
-    args = parser.parse_args(["view", str(killed_recording), "--save", str(out_rrd),
-                              "--namespace", "p"])
+    args = parser.parse_args(["view", str(path), "--save", str(out_rrd), "--namespace", "p"])
     out = io.StringIO()
     assert cmd_view(args, out=out) == 0
-    lines = out.getvalue().splitlines()
+    return out.getvalue()
+
+
+def test_view_replays_a_truncated_recording(killed_recording, tmp_path):
+    out_rrd = tmp_path / "out.rrd"
+    lines = _view(killed_recording, out_rrd).splitlines()
     assert "truncated" in lines[0] and f"replaying the {N} complete messages" in lines[0]
     assert lines[1].startswith(f"copd-twin view: replayed {N} messages")
     assert out_rrd.stat().st_size > 0
@@ -89,3 +93,13 @@ def test_a_file_that_is_no_mcap_at_all_is_still_a_one_line_error(tmp_path):
     assert is_truncated_mcap(bad)
     with pytest.raises(StreamError, match="cannot read rosbag2 file.*not an MCAP recording"):
         load_recording(bad)
+
+
+def test_the_part_folder_a_killed_recorder_leaves_is_read_as_its_segment(killed_recording,
+                                                                        tmp_path):
+    part = tmp_path / "k.mcap.part"          # what the recorder leaves: FILE.part/FILE.part.mcap
+    part.mkdir()
+    shutil.copy(killed_recording, part / "k.mcap.part.mcap")
+    rec = load_recording(part)
+    assert rec.counts.snapshot()["accepted"] == {"heart_rate": N}
+    assert f"replaying the {N} complete messages" in _view(part, tmp_path / "o.rrd")

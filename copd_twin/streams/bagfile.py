@@ -22,7 +22,7 @@ MAGIC = b"\x89MCAP0\r\n"      # at the start of an MCAP file, and at its end onc
 def open_bag(path: str | Path, typestore=None):
     """A reader (a context manager) of the rosbag2 file or folder at ``path``; ``typestore``:
     the message types (None: the bag's own definitions)."""
-    path = Path(path)
+    path = unfinished_segment(Path(path))
     if is_truncated_mcap(path):
         return McapRecords(path, typestore)
     from rosbags.highlevel import AnyReader
@@ -33,6 +33,16 @@ def open_bag(path: str | Path, typestore=None):
 def messages_of(reader, connections: list):
     """``reader.messages`` of ``connections`` only (AnyReader reads every message for none)."""
     return reader.messages(connections=connections) if connections else iter(())
+
+
+def unfinished_segment(path: Path) -> Path:
+    """The MCAP inside a recorder's ``FILE.part/`` folder (what a killed recorder leaves, the
+    name a user sees), else ``path`` itself."""
+    if path.is_dir() and path.suffix == ".part":
+        segments = sorted(path.glob("*.mcap"))
+        if len(segments) == 1:
+            return segments[0]
+    return path
 
 
 def is_truncated_mcap(path: Path) -> bool:

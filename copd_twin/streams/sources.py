@@ -39,7 +39,7 @@ import numpy as np
 
 from ..measures.catalogue import SIGNALS, signal_for_name, unit_factor, with_overrides
 from ..model.config import ConfigError, _read_yaml, bom_encoding
-from .bagfile import McapRecords, messages_of, open_bag
+from .bagfile import McapRecords, messages_of, open_bag, unfinished_segment
 from .msgtypes import typestore
 from .readings import Reading, check_reading, readings_from_columns
 from .spec import DEVICES, SIGNAL_DEVICE
@@ -223,7 +223,8 @@ def recording_kind(path: Path) -> str:
         return "csv"
     if suffix in (".hea", ".dat") or (not suffix and path.with_suffix(".hea").exists()):
         return "wfdb"
-    if suffix in (".mcap", ".db3") or (path.is_dir() and (path / "metadata.yaml").exists()):
+    if suffix in (".mcap", ".db3") or (path.is_dir() and (path / "metadata.yaml").exists()) \
+            or unfinished_segment(path) != path:
         return "bag"
     raise StreamError(f"{path}: unknown recording type (use .csv, a WFDB .hea/.dat, "
                       f".mcap, .db3 or a rosbag2 folder)")

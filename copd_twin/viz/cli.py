@@ -179,7 +179,8 @@ def _serve_until_interrupted(server, out) -> None:
 
 
 def cmd_view(args, out=sys.stdout) -> int:
-    path = Path(args.file)
+    from ..streams.bagfile import unfinished_segment
+    path = unfinished_segment(Path(args.file))       # a killed recorder's FILE.part/
     if not path.is_file():
         raise ValueError(f"{args.file}: no such file")
     suffix = path.suffix.lower()
