@@ -9,7 +9,6 @@ raises :class:`ConfigError` with one line naming the file, the key and the allow
 from __future__ import annotations
 
 import codecs
-import math
 import os
 import sys
 from pathlib import Path
@@ -17,6 +16,7 @@ from pathlib import Path
 import yaml
 
 from .params import BOUNDS, GROUPS, PLAUSIBLE_FACTOR, Params, relation_errors
+from .params import finite_number as params_finite_number
 from .scenario import Scenario
 
 
@@ -121,22 +121,11 @@ def presets() -> dict:
 
 
 def finite_number(value, where: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        hint = ""
-        if isinstance(value, str):
-            try:
-                float(value)
-                hint = " (YAML reads an exponent without its sign as text: write 1.0e+3)"
-            except ValueError:
-                pass
-        raise ConfigError(f"{where}: expected a number, got {value!r}{hint}")
+    """:func:`.params.finite_number`, its error a ConfigError."""
     try:
-        v = float(value)
-    except OverflowError:
-        raise ConfigError(f"{where}: {str(value)[:12]}... is too large for a number") from None
-    if not math.isfinite(v):
-        raise ConfigError(f"{where}: must be finite, got {value!r}")
-    return v
+        return params_finite_number(value, where)
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
 
 
 def apply_overrides(params: Params, overrides: dict, source: str = "overrides") -> Params:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from typing import NamedTuple
 
 
@@ -274,6 +275,27 @@ class Bound(NamedTuple):
 
     def text(self) -> str:
         return f"{'(' if self.open_lo else '['}{self.lo:g}, {self.hi:g}]"
+
+
+def finite_number(value, where: str) -> float:
+    """``value`` as a finite float, or ValueError naming ``where`` (booleans and text are not
+    numbers; the one check of a number read from a file, a scenario or an option)."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        hint = ""
+        if isinstance(value, str):
+            try:
+                float(value)
+                hint = " (YAML reads an exponent without its sign as text: write 1.0e+3)"
+            except ValueError:
+                pass
+        raise ValueError(f"{where}: expected a number, got {value!r}{hint}")
+    try:
+        v = float(value)
+    except OverflowError:
+        raise ValueError(f"{where}: {str(value)[:12]}... is too large for a number") from None
+    if not math.isfinite(v):
+        raise ValueError(f"{where}: must be finite, got {value!r}")
+    return v
 
 
 # Admissible ranges, checked on every load and every runtime change (config.apply_overrides).

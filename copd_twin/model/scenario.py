@@ -16,6 +16,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .params import finite_number
+
 
 class Spirometry(NamedTuple):
     """Forced vital-capacity manoeuvre by R_p override (MODEL_SPEC §13)."""
@@ -34,24 +36,11 @@ NO_SPIROMETRY = Spirometry(enabled=0.0)
 MAX_DURATION = 365.0 * 86400.0
 
 
-def _real(v, what: str) -> float:
-    """``v`` as a finite float, or ValueError naming ``what`` (booleans are not numbers)."""
-    try:
-        if isinstance(v, (bool, str)) or v is None:
-            raise TypeError
-        x = float(v)
-    except (TypeError, ValueError, OverflowError):
-        raise ValueError(f"{what}: expected a number, got {v!r}") from None
-    if not np.isfinite(x):
-        raise ValueError(f"{what}: must be finite, got {v!r}")
-    return x
-
-
 def _spirometry_field(key: str, v) -> float:
     """A manoeuvre field as a float; ``enabled`` may be written true / false."""
     if key == "enabled" and isinstance(v, bool):
         v = float(v)
-    return _real(v, f"scenario.spirometry.{key}")
+    return finite_number(v, f"scenario.spirometry.{key}")
 
 
 def _check_spirometry(sp: Spirometry, duration: float) -> Spirometry:
@@ -140,7 +129,7 @@ class Scenario:
         object.__setattr__(self, "fico2", _check_steps("fico2", self.fico2, *FICO2_RANGE))
         object.__setattr__(self, "metabolism",
                            _check_steps("metabolism", self.metabolism, 0.0, 20.0))
-        duration = _real(self.duration, "scenario.duration")
+        duration = finite_number(self.duration, "scenario.duration")
         if not 0.0 < duration <= MAX_DURATION:
             raise ValueError(f"scenario.duration must be positive and at most a year "
                              f"({MAX_DURATION:g} s), got {self.duration!r}")
