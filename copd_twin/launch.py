@@ -52,6 +52,8 @@ from pathlib import Path
 
 import yaml
 
+from .nodes.process_exit import TEARDOWN_SIGNAL, exit_status
+
 BLOCKS = ("sensor", "controller", "actuator", "process")
 STOP_GRACE = 10.0          # s to wait after SIGINT before SIGTERM
 KILL_GRACE = 3.0           # s to wait after SIGTERM before SIGKILL
@@ -489,12 +491,23 @@ class Child(ProcessHandle):
     def __init__(self, name: str, label: str, cmd: list, out_lock: threading.Lock,
                  restarts: int = 0):
         self.name, self.label, self.cmd, self.restarts = name, label, cmd, restarts
+        self.overran = False
         self.proc = subprocess.Popen(
             cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
             env={**os.environ, "PYTHONUNBUFFERED": "1", "COPD_TWIN_RESTARTS": str(restarts)},
             start_new_session=True, preexec_fn=_child_setup(NICENESS.get(name, 0)))
         self.reader = threading.Thread(target=self._pump, args=(out_lock,), daemon=True)
         self.reader.start()
+
+    def poll(self):
+        """The node's exit status: a complete run whose teardown overran its deadline (see
+        :mod:`copd_twin.nodes.process_exit`) counts as 0, once said."""
+        code = self.proc.poll()
+        if code == -TEARDOWN_SIGNAL and not self.overran:
+            self.overran = True
+            print(f"copd-twin launch: {self.label}: teardown overran after a complete run; "
+                  "ended by its deadline", file=sys.stderr, flush=True)
+        return exit_status(code)
 
     def _pump(self, lock):
         for raw in self.proc.stdout:

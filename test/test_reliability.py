@@ -479,17 +479,58 @@ def test_checkpoint_restores_state_window_and_runtime_parameters(ros_env, venv_p
 
 
 # --- a node whose run is complete exits even if its DDS teardown hangs ---------------------------
-HUNG_TEARDOWN = textwrap.dedent('''
-    import time
-    from copd_twin.nodes import protocol
-    protocol.TEARDOWN_TIMEOUT = 0.5
-    protocol._exit_if_teardown_hangs("copd-twin-test", 7)
-    time.sleep(60)                      # a teardown that does not return
+# PyDLL calls keep the GIL: a C-level hang that no Python thread (the first fix, a
+# threading.Timer) can interrupt; the kernel's SIGALRM still ends the process
+HUNG_HOLDING_THE_GIL = textwrap.dedent('''
+    import ctypes, sys
+    from copd_twin.nodes import process_exit
+    process_exit.arm(int(sys.argv[1]), timeout=1.0)
+    ctypes.PyDLL(None).sleep(60)
+''')
+HUNG_IN_THE_EXIT = textwrap.dedent('''
+    import atexit, ctypes
+    from copd_twin.nodes import process_exit
+    atexit.register(ctypes.PyDLL(None).sleep, 60)    # runs in the interpreter's finalization
+    process_exit.arm(0, timeout=1.0)
 ''')
 
 
-def test_a_hung_teardown_after_the_run_exits_with_the_runs_status(venv_python, ros_env):
-    res = subprocess.run([venv_python, '-c', HUNG_TEARDOWN], env=ros_env, cwd=REPO_ROOT,
-                         capture_output=True, text=True, timeout=scaled(60))
-    assert res.returncode == 7, res.stderr
-    assert 'copd-twin-test: teardown still running after 0.5 s; exiting' in res.stderr
+def run_hung(venv_python, ros_env, code, *args):
+    return subprocess.run([venv_python, '-c', code, *args], env=ros_env, cwd=REPO_ROOT,
+                          capture_output=True, text=True, timeout=scaled(60))
+
+
+def test_a_teardown_hung_holding_the_gil_ends_by_its_deadline_as_a_complete_run(venv_python,
+                                                                                ros_env):
+    from copd_twin.nodes import process_exit
+    res = run_hung(venv_python, ros_env, HUNG_HOLDING_THE_GIL, '0')
+    assert res.returncode == -process_exit.TEARDOWN_SIGNAL, (res.returncode, res.stderr)
+    assert process_exit.exit_status(res.returncode) == 0
+    # the stacks, printed before the end: where the teardown hung
+    assert 'Timeout (' in res.stderr and 'File "<string>", line 5' in res.stderr, res.stderr
+
+
+def test_a_teardown_hung_after_a_failed_run_still_fails(venv_python, ros_env):
+    from copd_twin.nodes import process_exit
+    res = run_hung(venv_python, ros_env, HUNG_HOLDING_THE_GIL, '4')
+    assert res.returncode == 1, (res.returncode, res.stderr)
+    assert process_exit.exit_status(res.returncode) == 1
+
+
+def test_a_teardown_hung_in_the_interpreters_exit_ends_by_its_deadline(venv_python, ros_env):
+    from copd_twin.nodes import process_exit
+    res = run_hung(venv_python, ros_env, HUNG_IN_THE_EXIT)
+    assert process_exit.exit_status(res.returncode) == 0 and res.returncode != 0, res.stderr
+
+
+def test_the_launcher_counts_an_end_by_the_teardown_deadline_as_a_complete_run(capsys):
+    import sys
+    import threading
+    from copd_twin import launch
+    from copd_twin.nodes import process_exit
+    ends = f'import os; os.kill(os.getpid(), {int(process_exit.TEARDOWN_SIGNAL)})'
+    child = launch.Child('process', 'process', [sys.executable, '-c', ends], threading.Lock())
+    child.proc.wait(timeout=scaled(30))
+    assert child.proc.returncode == -process_exit.TEARDOWN_SIGNAL
+    assert child.poll() == 0 and child.poll() == 0
+    assert capsys.readouterr().err.count('process: teardown overran after a complete run') == 1

@@ -66,6 +66,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
 from ..streams.msgtypes import MSG_PACKAGE
 from ..model.signals import LOOP, MONITOR_TOPIC
+from . import process_exit
 
 STATUS_TOPIC = "twin_status"       # participants -> coordinator
 CONTROL_TOPIC = "twin_control"     # coordinator -> participants
@@ -94,7 +95,6 @@ MISSING_AFTER = 2.0                # s (wall) without a status: the participant 
 DIAGNOSTICS_PERIOD = 1.0           # s (wall), periodic diagnostics
 STATUS_ACK_TIMEOUT = 1.0           # s (wall), waiting for the coordinator to take our 'done'
 SPIN_TIMEOUT = 0.1                 # s (wall), executor wake-up (signals are seen between spins)
-TEARDOWN_TIMEOUT = 10.0            # s (wall) a node's process may take to exit after its run
 
 
 # --- topics and types -----------------------------------------------------------------------
@@ -400,23 +400,6 @@ def run_node(factory, prog: str, argv=None) -> int:
             try:
                 node.close()           # recordings and checkpoints closed: nothing left to lose
             finally:
-                code = node.exit_code if node.finished else 128 + stop[0] if stop else 1
-                _exit_if_teardown_hangs(prog, code)
+                process_exit.arm(node.exit_code if node.finished else 1)
                 node.destroy_node()
         rclpy.try_shutdown()
-
-
-def _exit_if_teardown_hangs(prog: str, code: int) -> None:
-    """Exit with ``code`` if destroying the node and the DDS participant (and the interpreter's
-    exit) take longer than ``TEARDOWN_TIMEOUT``: once seen under load, a block that had reported
-    'done' was still there 30 s later and the launcher failed a complete run."""
-    import threading
-
-    def hung():
-        print(f"{prog}: teardown still running after {TEARDOWN_TIMEOUT:g} s; exiting",
-              file=sys.stderr, flush=True)
-        sys.stdout.flush()
-        os._exit(code)
-    t = threading.Timer(TEARDOWN_TIMEOUT, hung)
-    t.daemon = True
-    t.start()
