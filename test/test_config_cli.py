@@ -112,3 +112,20 @@ def test_cli_errors_are_one_line(args, word):
     assert r.returncode != 0
     assert word in r.stderr and "Traceback" not in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
+
+
+def test_the_command_line_parser_loads_no_model_numerics():
+    # every copd-twin command (and --help) builds the whole parser: the studies, the fit and
+    # the model's compiled kernels load only when a command that needs them runs
+    code = ("import sys; from copd_twin.cli import build_parser; build_parser(); "
+            "print(sorted(m for m in ('numba', 'scipy.stats', 'matplotlib', 'rclpy', "
+            "'copd_twin.model.loop', 'copd_twin.studies.cases') if m in sys.modules))")
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         timeout=scaled(60))
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.strip() == "[]", res.stdout
+
+
+def test_the_studies_registry_names_each_module_by_its_own_name():
+    from copd_twin.studies import STUDIES
+    assert [STUDIES[name].NAME for name in STUDIES] == list(STUDIES)

@@ -12,5 +12,3 @@
 - :mod:`.patient_data`: the CSV formats; :mod:`.synthetic`: recordings made by the twin itself;
   :mod:`.plots`: figures of a fit; :mod:`.cli`: ``copd-twin fit``.
 """
-
-from .patient_data import DataError, read_spirometry, read_vital_signs  # noqa: F401

@@ -17,9 +17,8 @@ import sys
 
 import yaml
 
-from ..measures.catalogue import plausible
+from ..measures.catalogue import plausible, range_text
 from ..model.config import ConfigError, apply_overrides, load_params
-from .patient_data import range_text
 
 
 def _number(test, what: str):

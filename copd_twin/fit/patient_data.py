@@ -54,7 +54,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..measures.catalogue import SIGNALS, plausible, signal_for_name
+from ..measures.catalogue import SIGNALS, plausible, range_text, signal_for_name
 from ..measures.spirometry import fvc_of_flow_volume, recorded_metrics, value_at
 from ..measures.vitals import SIGNALS as VITAL_SIGNS
 from ..model.scenario import FIO2_RANGE
@@ -94,13 +94,6 @@ class DataError(ValueError):
 
 
 # --- validation: every measured column against the catalogue, one rule for every source ---
-def range_text(signal: str) -> str:
-    """The catalogue's plausible range of ``signal`` in its unit, e.g. ``50 .. 100 %``."""
-    spec = SIGNALS[signal]
-    unit = "" if spec.unit == "1" else f" {spec.unit}"
-    return f"{spec.lo:g} .. {spec.hi:g}{unit}"
-
-
 def _row(lines, i: int) -> str:
     """Where row ``i`` of a table is: its line in the file, else its sample number."""
     return f"line {lines[i]}" if lines is not None else f"sample {i + 1}"

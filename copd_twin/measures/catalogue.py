@@ -95,6 +95,13 @@ def plausible(signal: str, value):
     return ok & (v != 0.0) if spec.zero_missing else ok
 
 
+def range_text(signal: str) -> str:
+    """The plausible range of ``signal`` in its unit, e.g. ``50 .. 100 %``."""
+    spec = SIGNALS[signal]
+    unit = "" if spec.unit == "1" else f" {spec.unit}"
+    return f"{spec.lo:g} .. {spec.hi:g}{unit}"
+
+
 # with spaces removed. "pm" is the WFDB spelling of "per minute".
 UNITS = {
     "pressure": {"mmhg": 1.0, "torr": 1.0, "kpa": 7.500617, "pa": 7.500617e-3,

@@ -17,10 +17,30 @@ and the CO2 response (hypercapnia), beside human data.
   ``render(summary, report)``, registered in :data:`STUDIES`.
 """
 
-from . import calibrate, factorial, hypercapnia, hypoxia, ph_scan, stability, tpss
+from collections.abc import Mapping
+from importlib import import_module
 
-STUDIES = {m.NAME: m for m in (tpss, hypoxia, hypercapnia, calibrate, factorial, ph_scan,
-                               stability)}
+# command name -> module; a study is imported when first used (every ``copd-twin`` command
+# builds the ``study`` parser, and the studies bring scipy.stats and numba with them)
+MODULES = {"tpss": "tpss", "hypoxia": "hypoxia", "hypercapnia": "hypercapnia",
+           "calibrate": "calibrate", "factorial": "factorial", "ph-scan": "ph_scan",
+           "stability": "stability"}
+
+
+class _Studies(Mapping):
+    """The study modules by name (each module's ``NAME``), imported on access."""
+
+    def __getitem__(self, name):
+        return import_module(f".{MODULES[name]}", __name__)
+
+    def __iter__(self):
+        return iter(MODULES)
+
+    def __len__(self):
+        return len(MODULES)
+
+
+STUDIES = _Studies()
 
 __all__ = ["STUDIES", "add_study_parser"]
 

@@ -12,12 +12,15 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from . import STUDIES
-from .cases import Protocol
 from .report import Report, pyplot, strip_bulk
 from .runner import Scheduler, code_version, default_cache_dir, default_jobs, run_tasks
 from .targets import COMPARISON_COLUMNS, comparisons
+
+if TYPE_CHECKING:
+    from .cases import Protocol
 
 CHOICES = [*STUDIES, "all"]
 
@@ -27,6 +30,7 @@ def run_studies(names, protocol: Protocol | None = None, options: dict | None = 
                 scheduler: Scheduler | None = None):
     """Run the named studies' tasks together in one pool (or on the Dask cluster of
     ``scheduler``); return (summaries, timings, wall)."""
+    from .cases import Protocol           # the model: loaded when a study runs, not for --help
     protocol = protocol or Protocol()
     options = options or {}
     modules = [STUDIES[n] for n in names]
@@ -169,6 +173,7 @@ def add_execution_arguments(p) -> None:
 
 def cmd_study(args) -> int:
     names = list(STUDIES) if args.name == "all" else [args.name]
+    from .cases import Protocol
     protocol = Protocol.reduced() if args.quick else Protocol()
     jobs, cache, scheduler, workers = execution(args)
     out = args.out or ("study_report" if args.name == "all" else None)
@@ -201,8 +206,7 @@ def cmd_study(args) -> int:
 def add_study_parser(subparsers):
     """Add ``study`` to an argparse sub-parsers object (of the ``copd-twin`` command)."""
     p = subparsers.add_parser(
-        "study", help="run a study (tpss, hypoxia, hypercapnia, calibrate, factorial, ph-scan, "
-        "stability, all)",
+        "study", help=f"run a study ({', '.join(CHOICES)})",
         description="Run a study of the paper in parallel, with cached results, and report "
         "it beside the paper's values. `all` writes a report folder (Markdown, PNG, CSV, JSON).")
     p.add_argument("name", choices=CHOICES, help="which study ('all': every one, and a report)")
