@@ -87,6 +87,7 @@ from pathlib import Path
 import yaml
 
 from . import launch as solo
+from .nodes.pacing import MODES
 from .streams.topics import NAMESPACE
 
 HOSTINGS = ("by-kind", "per-patient")
@@ -186,8 +187,8 @@ def parse_fleet(data, source: str = "fleet") -> FleetSpec:
     if clock_period != "window":
         clock_period = _period(data, "clock_period", 1e-3, 1.0, source)
     poll_period = _period(data, "poll_period", 0.01, 0.5, source, POLL_PERIOD)
-    if data.get("mode", "lockstep") not in ("lockstep", "realtime"):
-        raise FleetError(f"{source}: mode '{data['mode']}' is not lockstep or realtime")
+    if data.get("mode", "lockstep") not in MODES:
+        raise FleetError(f"{source}: mode '{data['mode']}' is not one of {', '.join(MODES)}")
     entries = data.get("patients") or []
     if not isinstance(entries, list):
         raise FleetError(f"{source}: patients must be a list")

@@ -52,6 +52,7 @@ from pathlib import Path
 
 import yaml
 
+from .nodes.pacing import MODES, RATE_RANGE
 from .nodes.process_exit import TEARDOWN_SIGNAL, exit_status
 
 BLOCKS = ("sensor", "controller", "actuator", "process")
@@ -112,7 +113,7 @@ def add_launch_parser(subparsers) -> argparse.ArgumentParser:
                    help="scenario name or YAML (default: rest)")
     p.add_argument("--duration", type=float, default=None, metavar="S",
                    help="sim seconds to run (default: the scenario's duration)")
-    p.add_argument("--mode", choices=("lockstep", "realtime"), default="lockstep",
+    p.add_argument("--mode", choices=MODES, default="lockstep",
                    help="lockstep: as fast as possible, deterministic; realtime: paced by "
                         "wall time x rate (default: lockstep)")
     p.add_argument("--rate", type=float, default=1.0, metavar="R",
@@ -182,7 +183,6 @@ def check_options(args) -> dict:
         raise LaunchError(f"--duration must be positive, got {duration:g}")
     if args.max_restarts < 0:
         raise LaunchError(f"--max-restarts must be >= 0, got {args.max_restarts}")
-    from .nodes.clock_node import RATE_RANGE
     if not RATE_RANGE[0] <= args.rate <= RATE_RANGE[1]:
         raise LaunchError(f"--rate must be in [{RATE_RANGE[0]:g}, {RATE_RANGE[1]:g}] sim s per "
                           f"wall s, got {args.rate:g}")

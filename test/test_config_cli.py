@@ -117,7 +117,10 @@ def test_cli_errors_are_one_line(args, word):
 def test_the_command_line_parser_loads_no_model_numerics():
     # every copd-twin command (and --help) builds the whole parser: the studies, the fit and
     # the model's compiled kernels load only when a command that needs them runs
-    code = ("import sys; from copd_twin.cli import build_parser; build_parser(); "
+    # (and the launcher checks its options before it loads ROS for a node)
+    code = ("import sys; from copd_twin.cli import build_parser; "
+            "from copd_twin.launch import check_options; "
+            "check_options(build_parser().parse_args(['launch', '--mode', 'realtime'])); "
             "print(sorted(m for m in ('numba', 'scipy.stats', 'matplotlib', 'rclpy', "
             "'copd_twin.model.loop', 'copd_twin.studies.cases') if m in sys.modules))")
     res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,

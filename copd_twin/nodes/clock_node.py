@@ -68,9 +68,9 @@ from .protocol import (BLOCK_NAMES, CLOCK_TOPIC, COORDINATOR, MISSING_AFTER, QOS
                      QOS_STATUS_READER, STATUS_TOPIC, TwinNode, cdr_window_index, guarded,
                      loop_topics, message_class, run_node, time_msg, window_ns)
 from . import clock_checkpoint
+from .pacing import MODES, RATE_RANGE
 from .parameters import declare, declare_double, declare_string
 
-MODES = ("lockstep", "realtime")
 LOG_PERIOD = 2.0          # s (wall), progress / waiting messages
 STALL_WARNING = 10.0      # s (wall) without progress in lockstep -> 'stall' diagnostic
 DONE_TIMEOUT = 10.0       # s (wall) waiting for the participants' 'done' at the end
@@ -92,10 +92,6 @@ def phase_delay(now: float, phase: float, wall_window: float) -> float:
     one patient's burst at a time instead of every patient's together."""
     return (phase * wall_window - now) % wall_window
 
-
-# realtime pacing the coordinator accepts [sim s per wall s]: from a 1000-fold slow motion to
-# the 10^4 beyond which a window's physics outruns its wall-time slot on any machine
-RATE_RANGE = (1e-3, 1e4)
 
 
 class ClockNode(TwinNode):
