@@ -14,8 +14,8 @@
   :mod:`.replay_command`: ``copd-twin replay``; :mod:`.stream_codec`: measurement values to
   and from messages;
 - :mod:`.protocol`: QoS, topic names, the status handshake, diagnostics and ``run_node``;
-- :mod:`.process_exit`: the teardown deadline of a node's process (ROS-free: the launcher
-  reads its exit statuses);
+- :mod:`.process_exit`: the teardown deadline of a node's process, and :mod:`.pacing`: the
+  coordinator's modes and rates (both ROS-free: the launcher reads them);
 - :mod:`.parameters`: ROS parameters <-> model parameters.
 
 The protocol (topics, QoS, handshake, deadlines) is described in :mod:`.protocol`.

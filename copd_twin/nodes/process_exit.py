@@ -10,6 +10,10 @@ default action ends the process wherever it is. The launcher reads that end, aft
 run, as the run's exit status 0 (:func:`exit_status`). Shortly before, ``faulthandler`` (a C
 thread, no GIL needed) prints every thread's Python stack, so the log says where it hung.
 
+Every node process arms it once its files are closed: the twin's nodes (``protocol.run_node``)
+and the tools beside the twin (replay, the SDC consumer). A tool run on its own whose teardown
+hangs ends the same way, its shell then showing 142 (128 + SIGALRM) after the stacks.
+
 Standard library only: the launcher imports this without loading ROS.
 """
 

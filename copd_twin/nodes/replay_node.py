@@ -17,7 +17,7 @@ from rosgraph_msgs.msg import Clock
 
 from diagnostic_msgs.msg import DiagnosticArray
 
-from . import stream_codec as codec
+from . import process_exit, stream_codec as codec
 from ..streams.topics import DIAGNOSTICS_TOPIC
 from ..streams.validate import diagnostic_statuses
 from .protocol import QOS_CLOCK, init_beside_twin, make_executor
@@ -68,14 +68,16 @@ def run_replay(rec, args) -> int:
     """Publish ``rec`` (a validated Recording) as the options ``args`` say; exit status."""
     ns = args.namespace.strip("/")
     stop = init_beside_twin(ns)
-    node = None
+    node, code = None, 1
     try:
         node = ReplayNode(rec, ns)
         ex = make_executor()
         ex.add_node(node)
-        return _pace(node, ex, args, stop)
+        code = _pace(node, ex, args, stop)
+        return code
     finally:
         if node is not None:
+            process_exit.arm(code)     # the DDS teardown may hang (see process_exit)
             node.destroy_node()
         rclpy.try_shutdown()
 

@@ -23,7 +23,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
-from . import stream_codec as codec
+from . import process_exit, stream_codec as codec
 from ..streams.sdc import SdcReadings, TwinClock
 from ..streams.sdc_consumer import SdcConnection, discover, discovery, epr_urn
 from ..streams.topics import DIAGNOSTICS_TOPIC
@@ -189,7 +189,7 @@ def run_sdc(args, tls) -> int:
     """Run the SDC consumer node until SIGINT/SIGTERM (or --exit-after); exit status."""
     ns = args.namespace.strip("/")
     stop = init_beside_twin(ns)
-    node = None
+    node, code = None, 1
     try:
         node = SdcNode(args, tls)
         # the single-threaded executor: its wait set wakes on the guard condition that
@@ -200,10 +200,12 @@ def run_sdc(args, tls) -> int:
         while not stop and not node.twin_done and (t_end is None or time.monotonic() < t_end):
             ex.spin_once(timeout_sec=0.05)
         node.publish_diagnostics()
-        return 128 + stop[0] if stop else 0
+        code = 128 + stop[0] if stop else 0
+        return code
     finally:
         if node is not None:
             node.close()
+            process_exit.arm(code)     # the DDS teardown may hang (see process_exit)
             node.destroy_node()
         rclpy.try_shutdown()
 
