@@ -478,6 +478,39 @@ def test_checkpoint_restores_state_window_and_runtime_parameters(ros_env, venv_p
     assert not list(tmp_path.glob('*.tmp'))     # written via tmp + os.replace
 
 
+# a restarted block that never rejoins (no coordinator here) ends for a fresh start
+STALLED_RESTART = textwrap.dedent('''
+    import sys, time, numpy as np, rclpy
+    from copd_twin.model.sensor import Sensor
+    from copd_twin.nodes import checkpoint
+    from copd_twin.nodes.block_node import BlockNode
+    from copd_twin.nodes.protocol import run_node
+    d = sys.argv[1]
+    args = ["x", "--ros-args", "-p", f"checkpoint_dir:={d}", "-p", "match_timeout:=0.0",
+            "-p", "restart_stall:=1.0"]
+    rclpy.init(args=args)
+    node = BlockNode(Sensor)
+    out = {k: np.zeros(node.n) for k in node.block.output_names}
+    checkpoint.save(d, checkpoint.Checkpoint("sensor", 5, 5, node.window_ns, node.state_arrays,
+                                             out, None, {}), {})
+    node.destroy_node()
+    rclpy.shutdown()
+    t0 = time.monotonic()
+    code = run_node(lambda: BlockNode(Sensor, restarts=1), "copd-twin-sensor", argv=args)
+    print("exit", code, round(time.monotonic() - t0, 1))
+''')
+
+
+def test_a_restarted_block_that_never_rejoins_ends_for_a_fresh_start(ros_env, venv_python,
+                                                                      tmp_path):
+    res = subprocess.run([venv_python, '-c', STALLED_RESTART, str(tmp_path)], env=ros_env,
+                         cwd=REPO_ROOT, capture_output=True, text=True, timeout=scaled(120),
+                         stdin=subprocess.DEVNULL)
+    assert res.stdout.split()[:2] == ['exit', '1'], res.stdout + res.stderr
+    assert "still without the coordinator's run status: ending, for a fresh start" in \
+        res.stderr, res.stderr
+
+
 # --- a node whose run is complete exits even if its DDS teardown hangs ---------------------------
 # PyDLL calls keep the GIL: a C-level hang that no Python thread (the first fix, a
 # threading.Timer) can interrupt; the kernel's SIGALRM still ends the process

@@ -67,6 +67,7 @@ from .window_codec import WindowCodec
 RESEND_AFTER = 2.0        # s (wall) waiting for an input before asking for it again
 RESEND_PERIOD = 0.5       # s (wall) between requests after a restart
 MATCH_TIMEOUT = 10.0      # s (wall) a restarted node waits for its writers to match the readers
+RESTART_STALL = 30.0      # s (wall) beyond that a restarted node that has not rejoined ends
 RESTARTS_ENV = "COPD_TWIN_RESTARTS"   # set by the launcher: how often this node was restarted
 
 
@@ -114,6 +115,11 @@ class BlockNode(TwinNode):
         self.match_timeout = declare_double(self, "match_timeout", MATCH_TIMEOUT,
                                             "wall s a restarted node waits for its writers to "
                                             "match the run's readers", (0.0, 600.0))
+        self.restart_stall = declare_double(self, "restart_stall", RESTART_STALL,
+                                            "wall s after match_timeout a restarted node may "
+                                            "go without rejoining the run before it ends for a "
+                                            "fresh start", (1.0, 3600.0))
+        self.t_born = self.wall_now()
         self.restored = None
         if self.checkpoint_dir:
             os.makedirs(self.checkpoint_dir, exist_ok=True)
@@ -263,6 +269,8 @@ class BlockNode(TwinNode):
         """Ask for the input of window k if it is overdue (at once after a restart)."""
         if self.start_info is not None and self.seq.n_windows is None:
             self.resume_when_matched()
+        if self.stalled_after_restart():
+            return
         if not self.waiting():
             return
         now = self.wall_now()
@@ -273,6 +281,26 @@ class BlockNode(TwinNode):
         self.requests += 1
         self.need = self.seq.need(self.block.input_signal.topic, CLOCK_TOPIC)
         self.publish_status()
+
+    def stalled_after_restart(self) -> bool:
+        """A restarted node that has not rejoined the run (no run status from the coordinator,
+        or not one input since) ``match_timeout`` + ``restart_stall`` after its start ends with
+        exit status 1, so that its supervisor starts it afresh. Its DDS participant is new
+        after the restart and may not match every peer: seen once under load in CI, a
+        restarted sensor never took its next input and the twin stalled for good."""
+        cp = self.restored
+        if cp is None or self.finished or self.seq.k != cp.next_window:
+            return False
+        if self.start_info is not None and not self.waiting():
+            return False
+        waited = self.wall_now() - self.t_born
+        if waited <= self.match_timeout + self.restart_stall:
+            return False
+        what = ("the coordinator's run status" if self.start_info is None else
+                f"the input of window {self.k}")
+        self.fail("restart_stall", f"restarted {waited:.0f} s ago and still without {what}: "
+                                   "ending, for a fresh start by the supervisor")
+        return True
 
     @guarded
     def on_peer_status(self, msg: KeyValue) -> None:

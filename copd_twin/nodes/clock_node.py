@@ -468,6 +468,15 @@ class ClockNode(TwinNode):
         return (f"; wall per window: first {t[0] * 1e3:.1f} ms, then median "
                 f"{np.median(t[1:]) * 1e3:.2f} ms, max {t[1:].max() * 1e3:.1f} ms")
 
+    def block_detail(self, block: str) -> str:
+        """A block as its last status shows it: its name, its state if not running, what it
+        asked for (e.g. ``sensor (waiting; asked 12 times for {'blood_gases': 17})``)."""
+        status = self.statuses.get(block, {})
+        parts = [] if status.get("state") == "running" else [status.get("state", "no status")]
+        if status.get("requests"):
+            parts.append(f"asked {status['requests']} times for {status.get('need')}")
+        return f"{block} ({'; '.join(parts)})" if parts else block
+
     def check_liveness(self, now: float) -> None:
         """Report participants whose status heartbeat stopped (dead, SIGSTOPped, hung)."""
         for p in self.participants:
@@ -535,7 +544,7 @@ class ClockNode(TwinNode):
             elif now - self.t_progress > STALL_WARNING:
                 self.t_progress = now
                 k = min(self.delivered.values())
-                waiting = [b for b in BLOCK_NAMES       # by their own status (lockstep)
+                waiting = [self.block_detail(b) for b in BLOCK_NAMES   # by their own status
                            if self.statuses.get(b, {}).get("next_window", k) <= k]
                 self.report("stall", f"no progress for {STALL_WARNING:g} s: waiting for window "
                                      f"{k} of {', '.join(waiting)}")
