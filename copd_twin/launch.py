@@ -100,7 +100,6 @@ def segment_args(name: str, params: dict, restart: int, run_dir: Path) -> list:
     return ["--params-file", str(pfile)]
 
 
-
 def add_launch_parser(subparsers) -> argparse.ArgumentParser:
     """Add the ``launch`` sub-command to an argparse ``subparsers`` of the copd-twin CLI."""
     p = subparsers.add_parser(

@@ -93,7 +93,6 @@ def phase_delay(now: float, phase: float, wall_window: float) -> float:
     return (phase * wall_window - now) % wall_window
 
 
-
 class ClockNode(TwinNode):
     def __init__(self, cli_args=None, restarts: int | None = None):
         super().__init__(COORDINATOR, use_sim_time=False, cli_args=cli_args)

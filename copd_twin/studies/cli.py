@@ -131,7 +131,6 @@ def _v(x):
 def writable_folder(path, option: str) -> None:
     """``path`` exists as a writable folder (made if missing), or ValueError naming ``option``."""
     import os
-    from pathlib import Path
     try:
         Path(path).mkdir(parents=True, exist_ok=True)
     except OSError as e:
