@@ -511,6 +511,31 @@ def test_a_restarted_block_that_never_rejoins_ends_for_a_fresh_start(ros_env, ve
         res.stderr, res.stderr
 
 
+# the coordinator's stall line says of each waiting block what its last status shows
+BLOCK_DETAIL = textwrap.dedent('''
+    import json, rclpy
+    from copd_twin.nodes.clock_node import ClockNode
+    rclpy.init(args=["x"])
+    node = ClockNode()
+    node.statuses = {"sensor": {"state": "waiting", "requests": 12,
+                                "need": {"blood_gases": 17}},
+                     "controller": {"state": "running"}}
+    print(json.dumps([node.block_detail(b) for b in ("sensor", "controller", "actuator")]))
+    node.destroy_node()
+    rclpy.shutdown()
+''')
+
+
+def test_the_stall_diagnostic_names_each_blocks_state_and_request(ros_env, venv_python):
+    res = subprocess.run([venv_python, '-c', BLOCK_DETAIL], env=ros_env, cwd=REPO_ROOT,
+                         capture_output=True, text=True, timeout=scaled(60),
+                         stdin=subprocess.DEVNULL)
+    assert res.returncode == 0, res.stderr
+    assert json.loads(res.stdout.strip().splitlines()[-1]) == [
+        "sensor (waiting; asked 12 times for {'blood_gases': 17})", "controller",
+        "actuator (no status)"]
+
+
 # --- a node whose run is complete exits even if its DDS teardown hangs ---------------------------
 # PyDLL calls keep the GIL: a C-level hang that no Python thread (the first fix, a
 # threading.Timer) can interrupt; the kernel's SIGALRM still ends the process
