@@ -10,6 +10,7 @@ import os
 import queue
 import re
 import subprocess
+import sys
 import threading
 import time
 
@@ -85,7 +86,17 @@ def wait_for_line(proc, pattern: str, timeout: float) -> list:
 def finish(proc, timeout: float) -> str:
     """Wait for ``proc`` to exit by itself; return all of its output (also what
     :func:`wait_for_line` read already). Killed, and the test failed, after
-    ``scaled(timeout)`` s."""
+    ``scaled(timeout)`` s. Called in a ``finally`` while a wait of the test failed, it adds the
+    output's tail to that failure's report (otherwise lost, and it says why)."""
+    failing = sys.exc_info()[1]
+    out = _finish(proc, timeout)
+    if failing is not None:
+        failing.add_note(f"--- last output of {getattr(proc, 'name', proc.args)} ---\n"
+                         f"{out[-6000:]}")
+    return out
+
+
+def _finish(proc, timeout: float) -> str:
     try:
         if hasattr(proc, "_lines"):
             proc.wait(scaled(timeout))
