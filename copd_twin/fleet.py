@@ -87,6 +87,7 @@ from pathlib import Path
 import yaml
 
 from . import launch as solo
+from .nodes import dds
 from .nodes.pacing import MODES
 from .streams.topics import NAMESPACE
 
@@ -96,7 +97,8 @@ FLEET_KEYS = {"mode", "rate", "duration", "clock_period", "poll_period", "max_re
 DISCOVERY_KEYS = {"range", "static_peers", "transports"}
 RANGES = {"localhost": "LOCALHOST", "subnet": "SUBNET", "off": "OFF", "system_default":
           "SYSTEM_DEFAULT"}
-TRANSPORTS = {"default": None, "udp": "UDPv4", "shm": "SHM", "large_data": "LARGE_DATA"}
+# udp unless chosen (nodes.dds.TRANSPORTS); "default" is Fast DDS's (shm and udp)
+TRANSPORTS = {"udp": "UDPv4", "default": "DEFAULT", "shm": "SHM", "large_data": "LARGE_DATA"}
 PATIENT_KEYS = {"id", "preset", "scenario", "observe", "drive", "fit", "record", "duration",
                 "view"}
 # The wake-ups of a node cost more than its physics (issue 14: ~150 callbacks per patient-second
@@ -286,8 +288,7 @@ def discovery_env(d, source: str) -> dict:
         if d["transports"] not in TRANSPORTS:
             raise FleetError(f"{source}: discovery.transports '{d['transports']}' is not one "
                              f"of {', '.join(TRANSPORTS)}")
-        if TRANSPORTS[d["transports"]]:
-            env["FASTDDS_BUILTIN_TRANSPORTS"] = TRANSPORTS[d["transports"]]
+        env[dds.TRANSPORTS_ENV] = TRANSPORTS[d["transports"]]
     return env
 
 
@@ -313,7 +314,8 @@ class ContainerProcess(solo.ProcessHandle):
         self.proc = subprocess.Popen(
             [sys.executable, "-m", "copd_twin.nodes.container", "--label", key],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-            env={**os.environ, **(env or {}), "PYTHONUNBUFFERED": "1"}, start_new_session=True,
+            env={**(os.environ if env is None else env), "PYTHONUNBUFFERED": "1"},
+            start_new_session=True,
             preexec_fn=solo._child_setup(solo.NICENESS.get(key.rsplit("/", 1)[-1], 0)))
         self._lock = threading.Lock()
         self.reader = threading.Thread(target=self._pump, args=(events, out_lock), daemon=True)
@@ -375,6 +377,7 @@ class Fleet:
         self.viewer = viewer           # copd_twin.viz.cli.Viewer (None or disabled: no view)
         self.fleet_dir = Path(tempfile.mkdtemp(prefix="copd-twin-fleet-",
                                                dir=solo.run_dir_base()))
+        self.env = dds.supervised_env({**os.environ, **spec.env}, self.fleet_dir)
         self.caseload_id = str(uuid.uuid4())     # one recording across caseload changes
         self.caseload_shown = None               # the patient list the caseload node has
         self.events = queue.Queue()
@@ -402,7 +405,7 @@ class Fleet:
         c = self.containers.get(key)
         if c is None:
             c = self.containers[key] = ContainerProcess(key, self.events, self.lock,
-                                                        self.spec.env)
+                                                        self.env)
         return c
 
     def start_patient(self, patient: Patient) -> None:

@@ -52,6 +52,7 @@ from pathlib import Path
 
 import yaml
 
+from .nodes import dds
 from .nodes.pacing import MODES, RATE_RANGE
 from .nodes.process_exit import TEARDOWN_SIGNAL, exit_status
 
@@ -75,8 +76,10 @@ SEGMENTED = {"recorder": "path", "viz": "rerun_save"}   # node -> parameter of i
 
 
 def restart_delay(restarts: int) -> float:
-    """Seconds before a restart after ``restarts`` earlier ones: BACKOFF, doubled each time."""
-    return BACKOFF * 2 ** restarts
+    """Seconds before a restart after ``restarts`` earlier ones: the DDS lease of the dead
+    participant (no peer then holds its proxies, see :mod:`copd_twin.nodes.dds`), then
+    BACKOFF, doubled each time."""
+    return dds.LEASE + BACKOFF * 2 ** restarts
 
 
 def segment_path(path: str, n: int) -> str:
@@ -488,12 +491,14 @@ class ProcessHandle:
 
 class Child(ProcessHandle):
     def __init__(self, name: str, label: str, cmd: list, out_lock: threading.Lock,
-                 restarts: int = 0):
+                 restarts: int = 0, env: dict | None = None):
+        """A node's process: ``cmd`` in ``env`` (default: ours), with its restart count."""
         self.name, self.label, self.cmd, self.restarts = name, label, cmd, restarts
+        self.env = os.environ if env is None else env
         self.overran = False
         self.proc = subprocess.Popen(
             cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-            env={**os.environ, "PYTHONUNBUFFERED": "1", "COPD_TWIN_RESTARTS": str(restarts)},
+            env={**self.env, "PYTHONUNBUFFERED": "1", "COPD_TWIN_RESTARTS": str(restarts)},
             start_new_session=True, preexec_fn=_child_setup(NICENESS.get(name, 0)))
         self.reader = threading.Thread(target=self._pump, args=(out_lock,), daemon=True)
         self.reader.start()
@@ -563,9 +568,10 @@ def run_launch(args) -> int:
         if "viz" in names:
             viewer.start()             # before the nodes; prints the viewer URL
             params["viz"].update(viewer.node_parameters())
+        env = dds.supervised_env(os.environ, run_dir)
         for node in plan.nodes:
             cmd = node.command(node.param_files(run_dir))
-            children.append(Child(node.name, node.label, cmd, lock))
+            children.append(Child(node.name, node.label, cmd, lock, env=env))
         t_end = None
         restart_at = {}                # index in children -> monotonic time of the restart
         while not stop_signal:
@@ -577,7 +583,8 @@ def run_launch(args) -> int:
                     old = children[i]
                     cmd = [*old.cmd, *segment_args(old.name, params[old.name],
                                                    old.restarts + 1, run_dir)]
-                    children[i] = Child(old.name, old.label, cmd, lock, old.restarts + 1)
+                    children[i] = Child(old.name, old.label, cmd, lock, old.restarts + 1,
+                                        old.env)
                     print(f"copd-twin launch: restarted {old.label} (restart "
                           f"{old.restarts + 1} of {args.max_restarts})", flush=True)
             failed = [(i, c) for i, c in enumerate(children)

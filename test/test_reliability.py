@@ -30,6 +30,12 @@ def node_pid(launcher_pid, name):
     return pids[0]
 
 
+def killed_and_restarting(name: str) -> str:
+    """The launcher's line for node ``name`` killed -9, restarted the first time."""
+    from copd_twin.launch import restart_delay
+    return f'{name} died (exit status killed by SIGKILL); restarting in {restart_delay(0):g} s'
+
+
 def start(env, *args):
     """`copd-twin launch ARGS --no-viz` in the background (its output read by waiting.py)."""
     return subprocess.Popen([COPD_TWIN, 'launch', *args, '--no-viz'], env=env, cwd=REPO_ROOT,
@@ -85,13 +91,14 @@ def test_kill9_of_each_block_restarts_from_checkpoint_and_equals_in_process(ros_
             line = wait_for_line(proc, rf'\[{name}\] .*restored from .*next window', 60)[-1]
             m = re.search(r'restored from (\S+): next window (\d+)', line)
             killed_at[name] = int(m.group(2))
-            # the restarted block takes part again: 10 more windows before the next kill
-            wait_for_window(m.group(1), killed_at[name] + 10)
+            # the restarted block takes part again: 10 more windows before the next kill (in
+            # 90 s: time for one fresh start if it does not rejoin, block_node.RESTART_STALL)
+            wait_for_window(m.group(1), killed_at[name] + 10, 90)
     finally:
         out = finish(proc, 180)
     assert proc.returncode == 0, out
     for name in ('sensor', 'controller', 'actuator', 'process'):
-        assert f'{name} died (exit status killed by SIGKILL); restarting in 0.5 s' in out, out
+        assert killed_and_restarting(name) in out, out
         assert f'restarted {name} (restart 1 of 3)' in out, out
     assert f'done: {n} s sim' in out, out
     assert len(set(killed_at.values())) == 4, killed_at     # killed at different windows
@@ -120,7 +127,7 @@ def test_kill9_of_the_coordinator_restarts_it_and_the_run_equals_in_process(ros_
     finally:
         out = finish(proc, 120)
     assert proc.returncode == 0, out
-    assert 'clock died (exit status killed by SIGKILL); restarting in 0.5 s' in out, out
+    assert killed_and_restarting('clock') in out, out
     assert 'restarted clock (restart 1 of 3)' in out, out
     assert f'done: {n} s sim' in out and 5 <= done_at < n, out
     windows, other = read_bag(bag)              # read_bag fails on a window recorded twice
@@ -249,7 +256,7 @@ def test_kill9_of_the_recorder_leaves_a_readable_file_and_recording_goes_on(ros_
     finally:
         out = finish(proc, 120)
     assert proc.returncode == 0, out                 # the twin survived the recorder crash
-    assert 'recorder died (exit status killed by SIGKILL); restarting in 0.5 s' in out, out
+    assert killed_and_restarting('recorder') in out, out
     assert f'recording continues in {tmp_path}/r.1.mcap' in out, out
     # the crashed segment: readable record by record up to its last flush
     part, ended = read_partial(str(bag) + '.part')
@@ -343,7 +350,7 @@ def test_kill9_of_the_viz_restarts_it_into_the_same_recording(ros_env, tmp_path)
     finally:
         out = finish(proc, 120)
     assert proc.returncode == 128 + signal.SIGTERM, out
-    assert 'viz died (exit status killed by SIGKILL); restarting in 0.5 s' in out, out
+    assert killed_and_restarting('viz') in out, out
     assert f'the Rerun recording continues in {tmp_path}/live.1.rrd' in out, out
     ids = {str(r.recording_id) for f in (rrd, rrd1) for r in RrdReader(str(f)).recordings()}
     assert len(ids) == 1, ids
@@ -372,7 +379,7 @@ def test_kill9_of_the_observer_restarts_it_and_observing_goes_on(ros_env, tmp_pa
     finally:
         out = finish(proc, 120)
     assert proc.returncode == 0, out
-    assert 'observer died (exit status killed by SIGKILL); restarting in 0.5 s' in out, out
+    assert killed_and_restarting('observer') in out, out
     _, other = read_bag(bag)
     t_pred = sorted(m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
                     for _, m in other['/observer/spo2'] if m.status == m.PREDICTION)
@@ -592,3 +599,38 @@ def test_the_launcher_counts_an_end_by_the_teardown_deadline_as_a_complete_run(c
     assert child.proc.returncode == -process_exit.TEARDOWN_SIGNAL
     assert child.poll() == 0 and child.poll() == 0
     assert capsys.readouterr().err.count('process: teardown overran after a complete run') == 1
+
+
+def test_supervised_nodes_talk_udp_with_a_short_lease_unless_the_user_chose(tmp_path, capsys):
+    """A restarted node must not meet its dead predecessor's proxies at its peers
+    (copd_twin.nodes.dds): the launcher's nodes use UDP over loopback and a 3 s lease, and a
+    restart waits for that lease; the user's own choices in the environment are kept."""
+    import sys
+    import threading
+    from copd_twin import launch
+    from copd_twin.nodes import dds
+    env = dds.supervised_env({'PATH': '/bin'}, tmp_path)
+    assert env[dds.TRANSPORTS_ENV] == 'UDPv4' and env['PATH'] == '/bin'
+    profile = Path(env[dds.PROFILES_ENV]).read_text()
+    assert '<leaseDuration><sec>3</sec><nanosec>0</nanosec></leaseDuration>' in profile
+    assert 'is_default_profile="true"' in profile
+    assert launch.restart_delay(0) == dds.LEASE + launch.BACKOFF
+    mine = {dds.TRANSPORTS_ENV: 'SHM', dds.PROFILES_ENV: '/etc/my_profile.xml'}
+    assert dds.supervised_env(mine, tmp_path) == mine
+    shows = (f'import os; print(os.environ.get({dds.TRANSPORTS_ENV!r}), '
+             f'os.environ.get({dds.PROFILES_ENV!r}))')
+    child = launch.Child('sensor', 'sensor', [sys.executable, '-c', shows], threading.Lock(),
+                         env=env)
+    child.proc.wait(timeout=scaled(30))
+    child.reader.join(scaled(10))
+    assert capsys.readouterr().out.split() == ['[sensor]', 'UDPv4', env[dds.PROFILES_ENV]]
+
+def test_a_fleets_transports_default_to_udp_and_name_fast_dds_values():
+    from copd_twin import fleet
+    assert fleet.discovery_env({'range': 'localhost'}, 'f.yaml') == {
+        'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'}        # then nodes.dds: UDPv4
+    for name, value in (('udp', 'UDPv4'), ('default', 'DEFAULT'), ('shm', 'SHM')):
+        env = fleet.discovery_env({'transports': name}, 'f.yaml')
+        assert env == {'FASTDDS_BUILTIN_TRANSPORTS': value}, (name, env)
+    with pytest.raises(fleet.FleetError, match="discovery.transports 'tcp' is not one of"):
+        fleet.discovery_env({'transports': 'tcp'}, 'f.yaml')

@@ -67,7 +67,7 @@ from .window_codec import WindowCodec
 RESEND_AFTER = 2.0        # s (wall) waiting for an input before asking for it again
 RESEND_PERIOD = 0.5       # s (wall) between requests after a restart
 MATCH_TIMEOUT = 10.0      # s (wall) a restarted node waits for its writers to match the readers
-RESTART_STALL = 30.0      # s (wall) beyond that a restarted node that has not rejoined ends
+RESTART_STALL = 15.0      # s (wall) beyond that a restarted node that has not rejoined ends
 RESTARTS_ENV = "COPD_TWIN_RESTARTS"   # set by the launcher: how often this node was restarted
 
 
