@@ -10,7 +10,7 @@ Two set-ups, in the same run, on one machine:
 
 - ``fast-dds defaults``: shared memory and UDP, the 20 s lease, restarted at once (the
   baseline: the supervisor of stop 27 restarted after 0.5 s);
-- ``supervised``: the environment of ``nodes.dds.supervised_env`` (UDP, a 3 s lease) and a
+- ``supervised``: the environment of ``nodes.dds.supervised_env`` (UDP, a 5 s lease) and a
   restart after ``launch.restart_delay(0)`` (the lease, then the back-off).
 
     .venv/bin/python -u bench/bench_restart.py [--trials 30] [--deaf 20] [--domain 88]

@@ -603,7 +603,7 @@ def test_the_launcher_counts_an_end_by_the_teardown_deadline_as_a_complete_run(c
 
 def test_supervised_nodes_talk_udp_with_a_short_lease_unless_the_user_chose(tmp_path, capsys):
     """A restarted node must not meet its dead predecessor's proxies at its peers
-    (copd_twin.nodes.dds): the launcher's nodes use UDP over loopback and a 3 s lease, and a
+    (copd_twin.nodes.dds): the launcher's nodes use UDP over loopback and a 5 s lease, and a
     restart waits for that lease; the user's own choices in the environment are kept."""
     import sys
     import threading
@@ -612,7 +612,7 @@ def test_supervised_nodes_talk_udp_with_a_short_lease_unless_the_user_chose(tmp_
     env = dds.supervised_env({'PATH': '/bin'}, tmp_path)
     assert env[dds.TRANSPORTS_ENV] == 'UDPv4' and env['PATH'] == '/bin'
     profile = Path(env[dds.PROFILES_ENV]).read_text()
-    assert '<leaseDuration><sec>3</sec><nanosec>0</nanosec></leaseDuration>' in profile
+    assert '<leaseDuration><sec>5</sec><nanosec>0</nanosec></leaseDuration>' in profile
     assert 'is_default_profile="true"' in profile
     assert launch.restart_delay(0) == dds.LEASE + launch.BACKOFF
     mine = {dds.TRANSPORTS_ENV: 'SHM', dds.PROFILES_ENV: '/etc/my_profile.xml'}

@@ -1,16 +1,16 @@
 """The DDS settings of the nodes that the launcher and the fleet supervise and restart.
 
 A node killed -9 is restarted with a new DDS participant, which takes the lowest free
-participant id: the dead one's, hence its locators (ports). Two failures of Fast DDS follow,
-both seen on this machine by ``bench/bench_restart.py`` (a subscriber killed -9 while six
-publishers send to it, and started again), and both in CI, where a restarted sensor never took
-its next input:
+participant id: the dead one's, hence its locators (ports). Two failures of Fast DDS 2.14
+(2.14.5 in these ROS wheels) follow; CI met one, a restarted sensor that never took its next
+input:
 
-- Its peers keep the dead participant's proxies until its lease ends (20 s by default). While
-  they hold them, a restarted reader at the same locators can be matched and yet receive
-  nothing from a writer, for 40 s and more.
-- The shared-memory port of the dead participant can stay deaf: every later process with that
-  id heard nothing from anyone, until the peers restarted.
+- Its peers keep the dead participant's proxies until its lease ends (20 s by default). A
+  restarted reader at the same locators can then be matched and yet receive nothing from a
+  writer, for 40 s and more (``bench/bench_restart.py``, UDP only, docs/reliability.md).
+- With the shared-memory transport, the restart can find the dead participant's port left
+  inoperative, or remove a port segment its peers still write into: matched, and deaf
+  (Fast DDS issues 5053 and 5469, pull request 4728; "does not exist when using UDP").
 
 So the supervised nodes talk UDP over loopback (as fast here: ../shared/ROS_ON_PIP.md), with a
 lease of ``LEASE`` s, and the supervisor waits that long before a restart (``launch.
@@ -24,7 +24,8 @@ from pathlib import Path
 TRANSPORTS_ENV = "FASTDDS_BUILTIN_TRANSPORTS"
 PROFILES_ENV = "FASTRTPS_DEFAULT_PROFILES_FILE"
 TRANSPORTS = "UDPv4"
-LEASE = 3.0          # s a peer keeps the proxies of a participant it no longer hears
+LEASE = 5.0          # s a peer keeps the proxies of a participant it no longer hears (4
+                     # announcements lost in a row on a busy machine do not drop a live one)
 ANNOUNCE = 1.0       # s between a participant's announcements (its liveliness)
 PROFILE_NAME = "copd_twin_supervised"
 
