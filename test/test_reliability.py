@@ -492,9 +492,9 @@ STALLED_RESTART = textwrap.dedent('''
     from copd_twin.nodes import checkpoint
     from copd_twin.nodes.block_node import BlockNode
     from copd_twin.nodes.protocol import run_node
-    d = sys.argv[1]
-    args = ["x", "--ros-args", "-p", f"checkpoint_dir:={d}", "-p", "match_timeout:=0.0",
-            "-p", "restart_stall:=1.0"]
+    d, match_timeout = sys.argv[1], sys.argv[2]
+    args = ["x", "--ros-args", "-p", f"checkpoint_dir:={d}", "-p",
+            f"match_timeout:={match_timeout}", "-p", "restart_stall:=1.0"]
     rclpy.init(args=args)
     node = BlockNode(Sensor)
     out = {k: np.zeros(node.n) for k in node.block.output_names}
@@ -508,14 +508,52 @@ STALLED_RESTART = textwrap.dedent('''
 ''')
 
 
+# a coordinator that announces the run (a real node on twin_control) and nothing else
+ANNOUNCER = textwrap.dedent('''
+    import json, rclpy
+    from diagnostic_msgs.msg import KeyValue
+    from copd_twin.nodes.protocol import CONTROL_TOPIC, QOS_STATUS
+    rclpy.init()
+    node = rclpy.create_node("clock")
+    pub = node.create_publisher(KeyValue, CONTROL_TOPIC, QOS_STATUS)
+    status = KeyValue(key="clock", value=json.dumps({"state": "running", "windows": 100}))
+    node.create_timer(0.2, lambda: pub.publish(status))
+    print("announcing", flush=True)
+    rclpy.spin(node)
+''')
+
+
+def stalled_restart(venv_python, env, tmp_path, match_timeout):
+    return subprocess.run([venv_python, '-c', STALLED_RESTART, str(tmp_path), match_timeout],
+                          env=env, cwd=REPO_ROOT, capture_output=True, text=True,
+                          timeout=scaled(180), stdin=subprocess.DEVNULL)
+
+
 def test_a_restarted_block_that_never_rejoins_ends_for_a_fresh_start(ros_env, venv_python,
                                                                       tmp_path):
-    res = subprocess.run([venv_python, '-c', STALLED_RESTART, str(tmp_path)], env=ros_env,
-                         cwd=REPO_ROOT, capture_output=True, text=True, timeout=scaled(120),
-                         stdin=subprocess.DEVNULL)
+    res = stalled_restart(venv_python, ros_env, tmp_path, '0.0')
     assert res.stdout.split()[:2] == ['exit', '1'], res.stdout + res.stderr
     assert "still without the coordinator's run status: ending, for a fresh start" in \
         res.stderr, res.stderr
+
+
+def test_a_restarted_block_that_gets_the_run_but_no_input_ends_for_a_fresh_start(
+        ros_env, venv_python, tmp_path):
+    """The run status arrives (the announcer), the input of window 5 never does: ended
+    ``match_timeout`` + ``restart_stall`` after resuming (both measured from its start if the
+    status never came: 20 s is only there for a slow discovery of the announcer)."""
+    announcer = subprocess.Popen([venv_python, '-c', ANNOUNCER], env=ros_env, cwd=REPO_ROOT,
+                                 stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                                 stdin=subprocess.DEVNULL)
+    try:
+        wait_for_line(announcer, 'announcing', 60)
+        res = stalled_restart(venv_python, ros_env, tmp_path, f'{scaled(20):g}')
+    finally:
+        announcer.kill()
+        announcer.wait()
+    assert res.stdout.split()[:2] == ['exit', '1'], res.stdout + res.stderr
+    assert re.search(r'still without the input of window 5 \(\d+ s after resuming\): ending, '
+                     r'for a fresh start', res.stderr), res.stderr
 
 
 # the coordinator's stall line says of each waiting block what its last status shows

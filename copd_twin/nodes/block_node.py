@@ -67,7 +67,7 @@ from .window_codec import WindowCodec
 RESEND_AFTER = 2.0        # s (wall) waiting for an input before asking for it again
 RESEND_PERIOD = 0.5       # s (wall) between requests after a restart
 MATCH_TIMEOUT = 10.0      # s (wall) a restarted node waits for its writers to match the readers
-RESTART_STALL = 15.0      # s (wall) beyond that a restarted node that has not rejoined ends
+RESTART_STALL = 20.0      # s (wall) beyond that a restarted node that has not rejoined ends
 RESTARTS_ENV = "COPD_TWIN_RESTARTS"   # set by the launcher: how often this node was restarted
 
 
@@ -120,6 +120,7 @@ class BlockNode(TwinNode):
                                             "go without rejoining the run before it ends for a "
                                             "fresh start", (1.0, 3600.0))
         self.t_born = self.wall_now()
+        self.t_resumed = None            # when a restarted node resumed the run
         self.restored = None
         if self.checkpoint_dir:
             os.makedirs(self.checkpoint_dir, exist_ok=True)
@@ -227,7 +228,7 @@ class BlockNode(TwinNode):
                 self.report("unmatched", "resuming with readers missing: " + ", ".join(
                     f"{t} {m}/{e}" for t, (m, e) in unmatched.items()))
         self.seq.start(self.start_info["windows"])
-        self.t_input = self.wall_now()
+        self.t_input = self.t_resumed = self.wall_now()
         cp = self.restored
         if cp is not None:              # re-publish the last output (readers drop duplicates)
             self.send(cp.out_index, *self.encoded(cp.out_index, cp.next_window - 1, cp.output,
@@ -283,23 +284,27 @@ class BlockNode(TwinNode):
         self.publish_status()
 
     def stalled_after_restart(self) -> bool:
-        """A restarted node that has not rejoined the run (no run status from the coordinator,
-        or not one input since) ``match_timeout`` + ``restart_stall`` after its start ends with
-        exit status 1, so that its supervisor starts it afresh. Its DDS participant is new
-        after the restart and may not match every peer: seen once under load in CI, a
-        restarted sensor never took its next input and the twin stalled for good."""
+        """A restarted node that has not rejoined the run ends with exit status 1, so that its
+        supervisor starts it afresh: without the coordinator's run status ``match_timeout`` +
+        ``restart_stall`` after its start, or without the input of its next window as long
+        after it resumed (time for an upstream block restarted too to rejoin). Its DDS
+        participant is new after the restart and may not hear every peer
+        (:mod:`copd_twin.nodes.dds`): seen twice under load in CI, a restarted sensor never
+        took its next input and the twin stalled."""
         cp = self.restored
         if cp is None or self.finished or self.seq.k != cp.next_window:
             return False
-        if self.start_info is not None and not self.waiting():
+        now, allowed = self.wall_now(), self.match_timeout + self.restart_stall
+        if self.start_info is None:
+            if now - self.t_born <= allowed:
+                return False
+            what = "the coordinator's run status"
+        elif self.t_resumed is None or not self.waiting() or now - self.t_resumed <= allowed:
             return False
-        waited = self.wall_now() - self.t_born
-        if waited <= self.match_timeout + self.restart_stall:
-            return False
-        what = ("the coordinator's run status" if self.start_info is None else
-                f"the input of window {self.k}")
-        self.fail("restart_stall", f"restarted {waited:.0f} s ago and still without {what}: "
-                                   "ending, for a fresh start by the supervisor")
+        else:
+            what = f"the input of window {self.k} ({now - self.t_resumed:.0f} s after resuming)"
+        self.fail("restart_stall", f"restarted {now - self.t_born:.0f} s ago and still without "
+                                   f"{what}: ending, for a fresh start by the supervisor")
         return True
 
     @guarded
