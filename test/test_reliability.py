@@ -18,7 +18,7 @@ import pytest
 
 import yaml
 
-from conftest import REPO_ROOT
+from conftest import REPO_ROOT, run_python
 from recordings import complete_windows, flushed_windows, read_partial
 from test_distributed import COPD_TWIN, children_of, compare_with_in_process, read_bag
 from waiting import finish, scaled, wait_for_line, wait_until
@@ -672,3 +672,33 @@ def test_a_fleets_transports_default_to_udp_and_name_fast_dds_values():
         assert env == {'FASTDDS_BUILTIN_TRANSPORTS': value}, (name, env)
     with pytest.raises(fleet.FleetError, match="discovery.transports 'tcp' is not one of"):
         fleet.discovery_env({'transports': 'tcp'}, 'f.yaml')
+
+
+# a peer with the supervised profile, killed -9: how long until another participant drops it
+LEASE_WATCH = textwrap.dedent('''
+    import os, signal, subprocess, sys, time, rclpy
+    rclpy.init()
+    node = rclpy.create_node("watch")
+    peer = subprocess.Popen([sys.executable, "-c", "import rclpy; from std_msgs.msg import "
+                             "Empty; rclpy.init(); n = rclpy.create_node('peer'); "
+                             "n.create_publisher(Empty, 'lease_probe', 1); rclpy.spin(n)"])
+    while node.count_publishers("lease_probe") == 0:
+        rclpy.spin_once(node, timeout_sec=0.1)
+    os.kill(peer.pid, signal.SIGKILL)
+    peer.wait()
+    t0 = time.monotonic()
+    while node.count_publishers("lease_probe") > 0 and time.monotonic() - t0 < 60:
+        rclpy.spin_once(node, timeout_sec=0.1)
+    print("dropped after", round(time.monotonic() - t0, 2))
+''')
+
+
+def test_the_supervised_profile_takes_effect_a_dead_peer_is_dropped_after_its_lease(
+        venv_python, ros_env, tmp_path):
+    """The generated Fast DDS profile is accepted by this Fast DDS: a peer killed -9 is
+    dropped after about the 5 s lease (Fast DDS's default would keep it 20 s)."""
+    from copd_twin.nodes import dds
+    res = run_python(venv_python, LEASE_WATCH, dds.supervised_env(ros_env, tmp_path), 120)
+    assert res.returncode == 0, res.stderr
+    dropped = float(res.stdout.split()[-1])
+    assert dds.LEASE - 1.5 <= dropped < 15.0, (dropped, res.stderr)

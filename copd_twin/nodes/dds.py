@@ -12,8 +12,8 @@ input:
   inoperative, or remove a port segment its peers still write into: matched, and deaf
   (Fast DDS issues 5053 and 5469, pull request 4728; "does not exist when using UDP").
 
-So the supervised nodes talk UDP over loopback (as fast here: ../shared/ROS_ON_PIP.md), with a
-lease of ``LEASE`` s, and the supervisor waits that long before a restart (``launch.
+So the supervised nodes talk UDP over loopback (as fast here as shared memory:
+docs/reliability.md), with a lease of ``LEASE`` s, and the supervisor waits that long before a restart (``launch.
 restart_delay``): by then no peer holds a proxy at the new participant's locators. A user who
 names the transports or a Fast DDS profile in the environment keeps them.
 
