@@ -363,6 +363,21 @@ def init_beside_twin(namespace: str) -> list:
     return stop
 
 
+def end_node(node, code: int) -> None:
+    """The end of a node's process: ``node.close()`` if it has one (its recordings and
+    checkpoints: nothing left to lose after it), then the teardown deadline for the run's exit
+    status ``code`` (the DDS teardown may hang, see :mod:`.process_exit`), the node destroyed
+    and rclpy shut down. ``node`` None (its construction failed): rclpy only."""
+    if node is not None:
+        try:
+            if hasattr(node, "close"):
+                node.close()
+        finally:
+            process_exit.arm(code)
+            node.destroy_node()
+    rclpy.try_shutdown()
+
+
 def run_node(factory, prog: str, argv=None) -> int:
     """Build the node with ``factory()`` and spin it until it finishes or gets a signal.
 
@@ -396,10 +411,4 @@ def run_node(factory, prog: str, argv=None) -> int:
         traceback.print_exc()
         return 1
     finally:
-        if node is not None:
-            try:
-                node.close()           # recordings and checkpoints closed: nothing left to lose
-            finally:
-                process_exit.arm(node.exit_code if node.finished else 1)
-                node.destroy_node()
-        rclpy.try_shutdown()
+        end_node(node, 1 if node is None or not node.finished else node.exit_code)

@@ -10,17 +10,16 @@ from __future__ import annotations
 import sys
 import time
 
-import rclpy
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
 from diagnostic_msgs.msg import DiagnosticArray
 
-from . import process_exit, stream_codec as codec
+from . import stream_codec as codec
 from ..streams.topics import DIAGNOSTICS_TOPIC
 from ..streams.validate import diagnostic_statuses
-from .protocol import QOS_CLOCK, init_beside_twin, make_executor
+from .protocol import QOS_CLOCK, end_node, init_beside_twin, make_executor
 
 POLL = 0.002               # s (wall) between clock checks while waiting for a due reading
 DIAGNOSTICS_EVERY = 1.0    # s (wall)
@@ -76,10 +75,7 @@ def run_replay(rec, args) -> int:
         code = _pace(node, ex, args, stop)
         return code
     finally:
-        if node is not None:
-            process_exit.arm(code)     # the DDS teardown may hang (see process_exit)
-            node.destroy_node()
-        rclpy.try_shutdown()
+        end_node(node, code)
 
 
 def _spin_until(ex, node, cond, timeout: float, stop) -> bool:

@@ -17,18 +17,17 @@ import sys
 import threading
 import time
 
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, KeyValue
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rosgraph_msgs.msg import Clock
 
-from . import process_exit, stream_codec as codec
+from . import stream_codec as codec
 from ..streams.sdc import SdcReadings, TwinClock
 from ..streams.sdc_consumer import SdcConnection, discover, discovery, epr_urn
 from ..streams.topics import DIAGNOSTICS_TOPIC
 from ..streams.validate import diagnostic_statuses
-from .protocol import (CONTROL_TOPIC, COORDINATOR, QOS_CLOCK, QOS_STATUS_READER,
+from .protocol import (CONTROL_TOPIC, COORDINATOR, QOS_CLOCK, QOS_STATUS_READER, end_node,
                        init_beside_twin)
 
 DIAGNOSTICS_EVERY = 1.0     # s (wall)
@@ -203,11 +202,7 @@ def run_sdc(args, tls) -> int:
         code = 128 + stop[0] if stop else 0
         return code
     finally:
-        if node is not None:
-            node.close()
-            process_exit.arm(code)     # the DDS teardown may hang (see process_exit)
-            node.destroy_node()
-        rclpy.try_shutdown()
+        end_node(node, code)
 
 
 def main(argv=None) -> int:
