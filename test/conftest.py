@@ -82,11 +82,12 @@ def ros_env():
     return _clean_ros_env()
 
 
-def run_python(venv_python, code, env, timeout=60.0):
-    """Run ``code`` with the venv's interpreter in ``env``; return the CompletedProcess
-    (``timeout`` is an outer bound, scaled for the machine)."""
-    return subprocess.run([venv_python, '-c', code], env=env, cwd='/', capture_output=True,
-                          text=True, timeout=scaled(timeout), stdin=subprocess.DEVNULL)
+def run_python(venv_python, code, env, timeout=60.0, args=()):
+    """Run ``code`` (with ``args`` as sys.argv[1:]) with the venv's interpreter in ``env``;
+    return the CompletedProcess (``timeout`` is an outer bound, scaled for the machine)."""
+    return subprocess.run([venv_python, '-c', code, *args], env=env, cwd='/',
+                          capture_output=True, text=True, timeout=scaled(timeout),
+                          stdin=subprocess.DEVNULL)
 
 
 def pytest_report_header(config):

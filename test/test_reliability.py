@@ -524,9 +524,7 @@ ANNOUNCER = textwrap.dedent('''
 
 
 def stalled_restart(venv_python, env, tmp_path, match_timeout):
-    return subprocess.run([venv_python, '-c', STALLED_RESTART, str(tmp_path), match_timeout],
-                          env=env, cwd=REPO_ROOT, capture_output=True, text=True,
-                          timeout=scaled(180), stdin=subprocess.DEVNULL)
+    return run_python(venv_python, STALLED_RESTART, env, 180, (str(tmp_path), match_timeout))
 
 
 def test_a_restarted_block_that_never_rejoins_ends_for_a_fresh_start(ros_env, venv_python,
@@ -572,9 +570,7 @@ BLOCK_DETAIL = textwrap.dedent('''
 
 
 def test_the_stall_diagnostic_names_each_blocks_state_and_request(ros_env, venv_python):
-    res = subprocess.run([venv_python, '-c', BLOCK_DETAIL], env=ros_env, cwd=REPO_ROOT,
-                         capture_output=True, text=True, timeout=scaled(60),
-                         stdin=subprocess.DEVNULL)
+    res = run_python(venv_python, BLOCK_DETAIL, ros_env)
     assert res.returncode == 0, res.stderr
     assert json.loads(res.stdout.strip().splitlines()[-1]) == [
         "sensor (waiting; asked 12 times for {'blood_gases': 17})", "controller",
@@ -662,6 +658,7 @@ def test_supervised_nodes_talk_udp_with_a_short_lease_unless_the_user_chose(tmp_
     child.proc.wait(timeout=scaled(30))
     child.reader.join(scaled(10))
     assert capsys.readouterr().out.split() == ['[sensor]', 'UDPv4', env[dds.PROFILES_ENV]]
+
 
 def test_a_fleets_transports_default_to_udp_and_name_fast_dds_values():
     from copd_twin import fleet
