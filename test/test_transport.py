@@ -37,13 +37,14 @@ def test_hinted_lookup_finds_the_binary_search_bracket():
     on_rows = ring[rng.integers(0, 3000, 100), 1]   # exactly on stored Q, flat stretches too
     targets = np.concatenate([targets, np.sort(on_rows), rng.uniform(q_lo, q_hi, 100),
                               [q_lo, q_hi, q_lo - 1]])
-    hint = np.full(1, -1, dtype=np.int64)
+    hint = -1
     plain, hinted = np.zeros(4), np.zeros(4)
     for k, q in enumerate(targets):
         if k % 97 == 0:
-            hint[0] = rng.integers(0, 3000)          # a hint from anywhere in the ring
+            hint = int(rng.integers(0, 3000))        # a hint from anywhere in the ring
         flag = tr.ring_lookup(ring, meta, q, tr.COL_LV, plain)
-        assert tr.ring_lookup(ring, meta, q, tr.COL_LV, hinted, hint) == flag
+        hinted_flag, hint = tr.ring_lookup_from(ring, meta, q, tr.COL_LV, hinted, hint)
+        assert hinted_flag == flag
         assert np.array_equal(plain, hinted)
 
 

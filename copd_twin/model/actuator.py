@@ -16,7 +16,7 @@ import math
 import numpy as np
 
 from .block import Block
-from .jit import kernel
+from .jit import kernel, window_kernel
 from .signals import ACTUATION, DRIVE
 
 STATES = ("x_m", "theta", "H_eff", "phase", "t_phase", "R_ctrl_prev")
@@ -75,7 +75,7 @@ def spirometry_drive(R_ctrl, R_ctrl_prev, x_m, t, x, sp):
     return R_ctrl
 
 
-@kernel
+@window_kernel
 def actuator_window(t0, dt, n, x, r_p, heart, mp, P_m, h, sp,
                     p_l, dp_l, e_lv, e_rv, tau, mon):
     """Advance the actuator over n steps; fill the actuation arrays and mon (5 x n)."""

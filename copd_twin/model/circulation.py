@@ -14,7 +14,7 @@ import math
 
 import numpy as np
 
-from .jit import kernel
+from .jit import inline_kernel, kernel
 
 CV_STATES = ("P_sa", "P_sv", "P_pa", "P_pv", "V_lv", "V_rv")
 FLOWS = ("q_av", "q_sa", "q_tv", "q_pvv", "q_pa", "q_mv")
@@ -52,13 +52,13 @@ def valve(dp, c, dp_closed=-math.inf):
     return dp / r, 1.0 / r + dp * c.valve_slope * e / (r * r)
 
 
-@kernel
+@inline_kernel
 def ventricular_pressures(y, e_lv, e_rv, c):
     """P_lv, P_rv [mmHg] from volumes and elastances (S.19)."""
     return e_lv * (y[4] - c.V_lv_d), e_rv * (y[5] - c.V_rv_d)
 
 
-@kernel
+@inline_kernel
 def cv_flows(y, e_lv, e_rv, tau, c, q, g, dp_closed=-math.inf):
     """Fill ``q`` with the six flows (FLOWS order) and ``g`` with their conductances."""
     P_sa, P_sv, P_pa, P_pv = y[0], y[1], y[2], y[3]
@@ -73,7 +73,7 @@ def cv_flows(y, e_lv, e_rv, tau, c, q, g, dp_closed=-math.inf):
     q[5], g[5] = valve(P_pv - P_lv, c, dp_closed)
 
 
-@kernel
+@inline_kernel
 def cv_rhs(q, c, f):
     """State derivatives ``f`` (CV_STATES order) from the flows ``q`` (S.18 and volume balance)."""
     q_av, q_sa, q_tv, q_pvv, q_pa, q_mv = q[0], q[1], q[2], q[3], q[4], q[5]
@@ -85,7 +85,7 @@ def cv_rhs(q, c, f):
     f[5] = q_tv - q_pvv
 
 
-@kernel
+@inline_kernel
 def _stage_matrix(g, e_lv, e_rv, hg, c, m):
     """m = I - h gamma J, with J the analytic Jacobian of cv_rhs(cv_flows(y))."""
     m[:, :] = 0.0
@@ -128,7 +128,7 @@ def _stage_matrix(g, e_lv, e_rv, hg, c, m):
         m[i, i] += 1.0
 
 
-@kernel
+@inline_kernel
 def _lu_factor(m, piv):
     """In-place LU of m = I - h gamma J, without pivoting.
 
@@ -149,7 +149,7 @@ def _lu_factor(m, piv):
                     m[i, j] -= mik * m[k, j]
 
 
-@kernel
+@inline_kernel
 def _lu_solve(m, piv, b):
     """Solve m x = b in place (b becomes x) with the factors of _lu_factor."""
     n = N_CV                  # a constant trip count: the loops unroll
@@ -179,7 +179,7 @@ class Workspace:
         self.piv = np.zeros(N_CV, dtype=np.int64)
 
 
-@kernel
+@inline_kernel
 def cv_step(y, e_lv, e_rv, tau, h, c, q_mean, q, g, k1, k2, y1, m, piv, dp_closed=-math.inf):
     """Advance ``y`` in place by h [s] with ROS2; add the step-mean flows to ``q_mean``.
 

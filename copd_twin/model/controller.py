@@ -17,7 +17,7 @@ import numpy as np
 
 from .block import Block
 from .gas_laws import cerebral_blood_flow
-from .jit import kernel
+from .jit import kernel, window_kernel
 from .signals import DRIVE, SENSED_GASES
 
 STATES = ("A", "h_p", "R_p", "A_prev", "g_t", "K_ctrl")
@@ -121,7 +121,7 @@ def heart_rate_demand(p_co2, p_o2, fp, hp):
     return min(max(h, hp.H_min), hp.H_max)
 
 
-@kernel
+@window_kernel
 def controller_window(dt, n, x, p_o2_s, p_co2_s, p_o2_a, p_co2_a, o, r, c, fp, hp, V_D,
                       tab_g, tab_rr, tab_a, tab_c, every, r_p, heart, mon):
     """Advance the controller over n steps; fill r_p, heart (n) and mon (5 x n).

@@ -38,6 +38,12 @@ if not _DISABLED:
     numba.config.CACHE_DIR = str(_keyed_cache_dir())
 
 
+def _compile(fn, **options):
+    if _DISABLED:
+        return fn
+    return numba.njit(cache=True, nogil=True, error_model="numpy", **options)(fn)
+
+
 def kernel(fn):
     """Compile ``fn`` in nopython mode (fastmath off: results must be reproducible).
 
@@ -46,6 +52,21 @@ def kernel(fn):
     parameters are validated so that no divisor vanishes (params.relation_errors, BOUNDS), and
     a non-finite value that got through anyway is refused by the next block's input check.
     """
-    if _DISABLED:
-        return fn
-    return numba.njit(cache=True, nogil=True, error_model="numpy")(fn)
+    return _compile(fn)
+
+
+def inline_kernel(fn):
+    """A :func:`kernel` that numba inlines into its callers (inline='always'): the small
+    helpers of the per-step loops that take arrays. Called, each would count every array
+    argument in and out with an atomic operation (numba's reference counts); inlined into a
+    :func:`window_kernel`, none is counted."""
+    return _compile(fn, inline="always")
+
+
+def window_kernel(fn):
+    """A :func:`kernel` compiled without numba's runtime (its private ``_nrt`` option: no
+    reference counts, no allocation): the per-window kernels, which allocate nothing and only
+    borrow their caller's arrays. With the runtime, each array an inner loop hands to a helper
+    costs two atomic operations: some 20 per 1 ms step of the process, ~10 % of its time
+    (perf, issue 28)."""
+    return _compile(fn, _nrt=False)

@@ -22,7 +22,7 @@ pressure enters without its derivative (P_A follows algebraically).
 import math
 
 from .gas_laws import co2_dissolved_pressure, co2_total, haldane_co2, o2_content_and_slope
-from .jit import kernel
+from .jit import inline_kernel, kernel
 
 GAS_STATES = ("V_A", "f_O2_al", "f_CO2_al", "p_O2_cap", "p_CO2_cap", "z_cap",
               "c_O2_pv", "c_CO2_pv", "z_pv", "c_O2_lv", "c_CO2_lv", "z_lv",
@@ -118,7 +118,20 @@ def hpv_activation(p_O2_al, lp):
     return 1.0 / (1.0 + (max(p_O2_al, 0.0) / lp.hpv_p50) ** lp.hpv_n)
 
 
-@kernel
+@inline_kernel
+def hpv_rhs(x, dry, lp, dx):
+    """dx[hpv_1], dx[hpv_2] [1/s]: each unit's vasoconstriction follows its alveolar pO2
+    (x's fractions times P_A - p_w = ``dry`` [mmHg]) with the lag tau_hpv.
+
+    Not part of :func:`gas_rhs`: a lag of a minute need not be evaluated at every Runge-Kutta
+    stage of a 1 ms step. The window loop advances it once per step from the step's start
+    (explicit Euler, dt / tau_hpv ~ 2e-5; :func:`process.process_window`), the reference
+    solver with the other states."""
+    dx[G_HPV] = (hpv_activation(x[1] * dry, lp) - x[G_HPV]) / lp.tau_hpv
+    dx[G_HPV + 1] = (hpv_activation(x[G_U2] * dry, lp) - x[G_HPV + 1]) / lp.tau_hpv
+
+
+@inline_kernel
 def perfusion_shares(x, lp):
     """(w_1, w_2) [1]: the two ventilated units' shares of the non-shunt pulmonary flow, their
     baseline shares 1 - q_2, q_2 each narrowed by its vasoconstriction state (x hpv_1, hpv_2)."""
@@ -127,7 +140,7 @@ def perfusion_shares(x, lp):
     return g1 / (g1 + g2), g2 / (g1 + g2)
 
 
-@kernel
+@inline_kernel
 def mixed_alveolar(x, lp):
     """(F_O2, F_CO2) [1] of the gas the units expire together: their fractions weighted by
     ventilation (1 - v_2, v_2). This is the alveolar gas a capnograph and the dead space see."""
@@ -135,13 +148,13 @@ def mixed_alveolar(x, lp):
     return ((1.0 - v) * x[1] + v * x[G_U2]), ((1.0 - v) * x[2] + v * x[G_U2 + 1])
 
 
-@kernel
+@inline_kernel
 def unit_index(u):
     """(index of f_O2_al, index of p_O2_cap) of unit u (0 or 1) in GAS_STATES."""
     return (1, 3) if u == 0 else (G_U2, G_U2 + 2)
 
 
-@kernel
+@inline_kernel
 def unit_fluxes(x, u, w, dry, q_blood, p_O2_v, c_O2_v, lp, bp):
     """(J_O2, J_CO2 [L/s], D_eff, C_O2,cap, dC_O2/dp) of unit u: the fluxes from its capillary
     pool into its alveolar gas (S.5-S.6) through its share w of the membrane. The pool's
@@ -167,7 +180,7 @@ def gas_exchange(x, dry, q_pa, p_O2_v, lp, bp):
     return -60000.0 * (J1_O2 + J2_O2), 60000.0 * (J1_CO2 + J2_CO2)     # L/s -> ml/min
 
 
-@kernel
+@inline_kernel
 def _alveolar_rhs(x, iF, V_u, q_u, J_O2, J_CO2, f_O2_in, f_CO2_in, dx):
     """A unit's alveolar fractions (S.5-S.6 over its volume V_u [L]): gas enters at q_u [L/s]
     (when positive) with fractions f_in, leaves at its own."""
@@ -178,7 +191,7 @@ def _alveolar_rhs(x, iF, V_u, q_u, J_O2, J_CO2, f_O2_in, f_CO2_in, dx):
     dx[iF + 1] = (J_CO2 + q_in * (f_CO2_in - f_CO2) - f_CO2 * J) / V_u
 
 
-@kernel
+@inline_kernel
 def _capillary_rhs(x, iF, iP, D_eff, c_O2_cap, slope, dry, k_flow, c_O2_rv, p_CO2_rv, z_rv,
                    H_rv, lp, bp, dx):
     """A unit's capillary pool (S.11, S.14, S.15 corrected; blood at k_flow [1/s]); returns its
@@ -206,7 +219,7 @@ def _capillary_rhs(x, iF, iP, D_eff, c_O2_cap, slope, dry, k_flow, c_O2_rv, p_CO
     return H_cap
 
 
-@kernel
+@inline_kernel
 def gas_rhs(x, P_L, regime, f_O2_i, f_CO2_i, q_pa, V_pv, q_mv, V_lv, q_tv, V_rv,
             c_O2_ret, c_CO2_ret, z_ret, p_O2_rv, lp, bp, dx):
     """Derivatives ``dx`` of the gas states ``x`` (GAS_STATES order).
@@ -253,9 +266,7 @@ def gas_rhs(x, P_L, regime, f_O2_i, f_CO2_i, q_pa, V_pv, q_mv, V_lv, q_tv, V_rv,
     else:
         for j in range(G_U2, G_U2 + 5):
             dx[j] = 0.0
-    # vasoconstriction follows each unit's alveolar pO2 with the lag tau_hpv
-    dx[G_HPV] = (hpv_activation(x[1] * dry, lp) - x[G_HPV]) / lp.tau_hpv
-    dx[G_HPV + 1] = (hpv_activation(x[G_U2] * dry, lp) - x[G_HPV + 1]) / lp.tau_hpv
+    dx[G_HPV] = dx[G_HPV + 1] = 0.0             # the slow vasoconstriction: hpv_rhs
 
     # Mixing chambers (S.22). The pulmonary veins mix the units' capillary outflows and the
     # shunt in their stressed volume C_pv P_pv [CHOICE; the spec passes it through]: the

@@ -21,13 +21,13 @@ from . import circulation as cv
 from .block import Block
 from .gas_laws import (co2_pressure, hco3_equilibrium, mwc_saturation, o2_pressure,
                        o2_pressure_near)
-from .jit import kernel
+from .jit import kernel, window_kernel
 from .lungs import (G_HPV, G_LV, G_PV, G_RV, G_U2, GAS_STATES, N_GAS, airflow,
-                    alveolar_pressure, gas_exchange, gas_rhs, hpv_activation, inspired_gas,
+                    alveolar_pressure, gas_exchange, gas_rhs, hpv_activation, hpv_rhs, inspired_gas,
                     mixed_alveolar, perfusion_shares)
 from .signals import ACTUATION, BLOOD_GASES
 from .transport import (AHEAD_COLUMNS, COL_TISSUE, arterial_lookahead, brain_flow,
-                        brain_window, initial_contents, new_ring, ring_lookup, ring_push,
+                        brain_window, initial_contents, new_ring, ring_lookup_from, ring_push,
                         tissue_flow_step, tissue_outflow)
 
 # State vector layout: gas states, circulation states, then the hybrid/discrete ones.
@@ -56,7 +56,7 @@ def history_exhausted(n: int, history: float) -> str:
             "(clamped to its oldest sample; raise numerics.history)")
 
 
-@kernel
+@window_kernel
 def process_window(t0, dt, n, x, ring, meta, ahead, P_L, E_lv, E_rv, tau, fio2, fico2, met,
                    lp, bp, cp, tp, fp, n_sub, brain_every, monitor, gases, mon, ws_q, ws_g, ws_f, ws_k1, ws_k2,
                    ws_y1, ws_m, ws_piv, q_mean, gx, k1, k2, k3, k4, tmp, look):
@@ -72,7 +72,7 @@ def process_window(t0, dt, n, x, ring, meta, ahead, P_L, E_lv, E_rv, tau, fio2, 
     h_cv = dt / n_sub
     decay_tis = math.exp(-dt / tp.tau_tissue)
     dp_closed = cv.closed_below(cp)
-    hint = np.full(1, -1, dtype=np.int64)     # the venous look-ups walk on from the last one
+    hint = -1                                 # the venous look-ups walk on from the last one
     p_O2_v = o2_pressure(x[G_RV], bp)         # pO2 of the blood entering the capillaries
     for i in range(n):
         for j in range(N_GAS):
@@ -124,7 +124,7 @@ def process_window(t0, dt, n, x, ring, meta, ahead, P_L, E_lv, E_rv, tau, fio2, 
         c_O2_t, c_CO2_t, z_t = tissue_outflow(ahead[i, 0], ahead[i, 1], x[I_QTIS], met[i], tp, bp)
         Q_mid = x[I_Q] + 0.5 * q_sa * dt
         x[I_Q] += q_sa * dt
-        ring_lookup(ring, meta, Q_mid - tp.V_del_v, COL_TISSUE, look, hint)
+        hint = ring_lookup_from(ring, meta, Q_mid - tp.V_del_v, COL_TISSUE, look, hint)[1]
         c_O2_ret, c_CO2_ret, z_ret = look[0], look[1], look[2]
 
         # --- gas states (RK4), inspired-gas regime from the step start (S.9-S.10)
@@ -146,6 +146,9 @@ def process_window(t0, dt, n, x, ring, meta, ahead, P_L, E_lv, E_rv, tau, fio2, 
                 c_O2_ret, c_CO2_ret, z_ret, p_O2_v, lp, bp, k4)
         for j in range(N_GAS):
             x[j] = gx[j] + dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+        hpv_rhs(gx, P_A - lp.p_w, lp, k1)      # the slow vasoconstriction, once per step
+        x[G_HPV] = gx[G_HPV] + dt * k1[G_HPV]
+        x[G_HPV + 1] = gx[G_HPV + 1] + dt * k1[G_HPV + 1]
 
         # --- discrete updates: inspired volume, dead-space latch, delay histories
         if q0 > 0.0:

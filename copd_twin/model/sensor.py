@@ -8,7 +8,7 @@ brain value, and the peripheral (arterial) pO2 / pCO2 that drive the heart rate.
 import numpy as np
 
 from .block import Block
-from .jit import kernel
+from .jit import kernel, window_kernel
 from .signals import BLOOD_GASES, SENSED_GASES
 
 GASES = ("p_o2_sa", "p_co2_sa", "hco3_sa", "p_o2_b", "p_co2_b", "hco3_b")   # what it senses
@@ -25,7 +25,7 @@ def sense(p_o2_sa, p_co2_sa, hco3_sa, p_o2_b, p_co2_b, hco3_b, s):
             s.K_CO2_s * p_co2_sa)
 
 
-@kernel
+@window_kernel
 def sense_window(p_o2_sa, p_co2_sa, hco3_sa, p_o2_b, p_co2_b, hco3_b, s, out):
     """:func:`sense` over a window: ``out`` (5 x n) receives the sensed signals."""
     for i in range(out.shape[1]):

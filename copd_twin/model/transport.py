@@ -15,7 +15,7 @@ import numpy as np
 
 from .gas_laws import (co2_content, co2_pressure, hco3_equilibrium,
                        o2_content, o2_pressure_near)
-from .jit import kernel
+from .jit import inline_kernel, kernel, window_kernel
 
 RING_COLUMNS = ("t", "Q", "c_O2_lv", "c_CO2_lv", "z_lv", "c_O2_tis", "c_CO2_tis", "z_tis")
 COL_LV = 2
@@ -30,17 +30,17 @@ def new_ring(n_rows: int) -> tuple[np.ndarray, np.ndarray]:
     return np.zeros((n_rows, len(RING_COLUMNS))), np.zeros(2, dtype=np.int64)
 
 
-@kernel
+@inline_kernel
 def ring_push(ring, meta, t, Q, c_lv0, c_lv1, c_lv2, c_t0, c_t1, c_t2):
     """Append one row, overwriting the oldest when full."""
     n = ring.shape[0]
     head = meta[0] + 1
     if head == n:
         head = 0
-    row = ring[head]
-    row[0], row[1] = t, Q
-    row[2], row[3], row[4] = c_lv0, c_lv1, c_lv2
-    row[5], row[6], row[7] = c_t0, c_t1, c_t2
+    # element stores, not a row view: a view costs an atomic reference count in and out
+    ring[head, 0], ring[head, 1] = t, Q
+    ring[head, 2], ring[head, 3], ring[head, 4] = c_lv0, c_lv1, c_lv2
+    ring[head, 5], ring[head, 6], ring[head, 7] = c_t0, c_t1, c_t2
     meta[0] = head
     meta[1] = min(meta[1] + 1, n)
 
@@ -48,26 +48,28 @@ def ring_push(ring, meta, t, Q, c_lv0, c_lv1, c_lv2, c_t0, c_t1, c_t2):
 WALK_MAX = 32   # rows a hinted look-up walks forward before it gives up for the binary search
 
 
-@kernel
+@inline_kernel
 def _row(first, i, n):
     """Physical row of logical index i (0 = oldest): wraps by one subtraction, no division."""
     r = first + i
     return r - n if r >= n else r
 
 
-@kernel
-def ring_lookup(ring, meta, Q_target, col, out, hint=None):
-    """Values where Q = Q_target: out[0:3] = columns col..col+2, out[3] = time [s].
+@inline_kernel
+def ring_lookup_from(ring, meta, Q_target, col, out, hint):
+    """Values where Q = Q_target: out[0:3] = columns col..col+2, out[3] = time [s]; returns
+    (flag, row).
 
-    Returns 0 when Q_target lies inside the history, -1 (oldest row used) when it is older than
+    flag is 0 when Q_target lies inside the history, -1 (oldest row used) when it is older than
     the history, +1 (newest row used) when it is newer than the last row.
 
-    ``hint`` (optional, int64[1]): the physical row where the caller's previous look-up found
-    its bracket (-1: none), updated. A caller whose targets increase (one per step) finds the
-    next bracket a few rows on, so the search walks forward from there and falls back to the
-    binary search otherwise. While Q does not decrease (q_sa >= 0: arterial pressure above
-    venous) both find the same bracket, the last row with Q <= Q_target, so the result does not
-    depend on the hint; either way it is deterministic.
+    ``hint``: the physical row where the caller's previous look-up found its bracket (-1:
+    none); ``row`` is this look-up's, for the next (``hint`` back when outside the history).
+    A caller whose targets increase (one per step) finds the next bracket a few rows on, so the
+    search walks forward from there and falls back to the binary search otherwise. While Q
+    does not decrease (q_sa >= 0: arterial pressure above venous) both find the same bracket,
+    the last row with Q <= Q_target, so the result does not depend on the hint; either way it
+    is deterministic.
     """
     n = ring.shape[0]
     count = meta[1]
@@ -77,17 +79,17 @@ def ring_lookup(ring, meta, Q_target, col, out, hint=None):
     lo_q = ring[first, 1]
     hi_q = ring[meta[0], 1]
     if Q_target <= lo_q or Q_target >= hi_q:
-        r = ring[first] if Q_target <= lo_q else ring[meta[0]]
+        r = first if Q_target <= lo_q else meta[0]
         for k in range(3):
-            out[k] = r[col + k]
-        out[3] = r[0]
-        return -1 if Q_target <= lo_q else 1
+            out[k] = ring[r, col + k]
+        out[3] = ring[r, 0]
+        return (-1 if Q_target <= lo_q else 1), hint
     lo, hi = 0, count - 1            # invariant: Q[lo] <= Q_target < Q[hi]
-    if hint is not None and hint[0] >= 0:
-        h = hint[0] - first
+    if hint >= 0:
+        h = hint - first
         if h < 0:
             h += n
-        if h < count - 1 and ring[hint[0], 1] <= Q_target:
+        if h < count - 1 and ring[hint, 1] <= Q_target:
             walked = 0
             while walked < WALK_MAX and ring[_row(first, h + 1, n), 1] <= Q_target:
                 h += 1
@@ -100,15 +102,21 @@ def ring_lookup(ring, meta, Q_target, col, out, hint=None):
             lo = mid
         else:
             hi = mid
-    a = ring[_row(first, lo, n)]
-    b = ring[_row(first, hi, n)]
-    if hint is not None:
-        hint[0] = _row(first, lo, n)
-    w = (Q_target - a[1]) / (b[1] - a[1]) if b[1] > a[1] else 0.0
+    # rows by index: a row view would cost an atomic reference count in and out
+    a = _row(first, lo, n)
+    b = _row(first, hi, n)
+    Q_a, Q_b = ring[a, 1], ring[b, 1]
+    w = (Q_target - Q_a) / (Q_b - Q_a) if Q_b > Q_a else 0.0
     for k in range(3):
-        out[k] = a[col + k] + w * (b[col + k] - a[col + k])
-    out[3] = a[0] + w * (b[0] - a[0])
-    return 0
+        out[k] = ring[a, col + k] + w * (ring[b, col + k] - ring[a, col + k])
+    out[3] = ring[a, 0] + w * (ring[b, 0] - ring[a, 0])
+    return 0, a
+
+
+@inline_kernel
+def ring_lookup(ring, meta, Q_target, col, out):
+    """:func:`ring_lookup_from` with no hint; returns the flag only."""
+    return ring_lookup_from(ring, meta, Q_target, col, out, -1)[0]
 
 
 @kernel
@@ -135,7 +143,7 @@ def tissue_flow_step(q_tis, q_sa, decay):
     return q_sa + (q_tis - q_sa) * decay
 
 
-@kernel
+@window_kernel
 def arterial_lookahead(ring, meta, t_start, Q_start, q_bar, dt, n, V_del_a, ahead, work):
     """Fill ``ahead`` (n x 5, AHEAD_COLUMNS) with the arterial contents, the delay and the
     clamp flag of the window at t_start.
@@ -146,10 +154,11 @@ def arterial_lookahead(ring, meta, t_start, Q_start, q_bar, dt, n, V_del_a, ahea
     that fell outside the history (clamped; 0 in a healthy run).
     """
     clamped = 0
-    hint = np.full(1, -1, dtype=np.int64)
+    hint = -1
     for j in range(n):
         s = (j + 0.5) * dt
-        flag = ring_lookup(ring, meta, Q_start + q_bar * s - V_del_a, COL_LV, work, hint)
+        flag, hint = ring_lookup_from(ring, meta, Q_start + q_bar * s - V_del_a, COL_LV, work,
+                                      hint)
         if flag != 0:
             clamped += 1
         ahead[j, 0], ahead[j, 1], ahead[j, 2] = work[0], work[1], work[2]
@@ -172,7 +181,7 @@ def brain_flow(q_tis, fp, tp):
     return fp.CBF_f * max(q_tis, tp.q_min)
 
 
-@kernel
+@window_kernel
 def brain_window(x_brain, ahead, q_B, dt, n, tp, bp, gases, every):
     """Advance the brain over one window fed by ``ahead`` at cerebral flow q_B [ml/s]; fill the
     sensor signals ``gases``.
