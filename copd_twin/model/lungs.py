@@ -177,7 +177,14 @@ def gas_exchange(x, dry, q_pa, p_O2_v, lp, bp):
     q_blood = (1.0 - lp.shunt) * max(q_pa, 0.0) * 1e-3
     J1_O2, J1_CO2, _, _, _ = unit_fluxes(x, 0, w1, dry, q_blood, p_O2_v, x[G_RV], lp, bp)
     J2_O2, J2_CO2, _, _, _ = unit_fluxes(x, 1, w2, dry, q_blood, p_O2_v, x[G_RV], lp, bp)
-    return -60000.0 * (J1_O2 + J2_O2), 60000.0 * (J1_CO2 + J2_CO2)     # L/s -> ml/min
+    return exchange_ml_min(J1_O2 + J2_O2, J1_CO2 + J2_CO2)
+
+
+@inline_kernel
+def exchange_ml_min(J_O2, J_CO2):
+    """(V'O2, V'CO2) [ml/min] of the alveolar fluxes J_O2, J_CO2 [L/s] (gas into the alveoli
+    positive: the uptake is -J_O2)."""
+    return -60000.0 * J_O2, 60000.0 * J_CO2
 
 
 @inline_kernel
@@ -222,7 +229,8 @@ def _capillary_rhs(x, iF, iP, D_eff, c_O2_cap, slope, dry, k_flow, c_O2_rv, p_CO
 @inline_kernel
 def gas_rhs(x, P_L, regime, f_O2_i, f_CO2_i, q_pa, V_pv, q_mv, V_lv, q_tv, V_rv,
             c_O2_ret, c_CO2_ret, z_ret, p_O2_rv, lp, bp, dx):
-    """Derivatives ``dx`` of the gas states ``x`` (GAS_STATES order).
+    """Derivatives ``dx`` of the gas states ``x`` (GAS_STATES order); returns the alveolar
+    fluxes (J_O2, J_CO2) [L/s] of both units (:func:`gas_exchange` at ``x``).
 
     Inputs held over the step: P_L [mmHg]; regime and inspired fractions f_i (S.10); mean flows
     q_pa (capillary), q_mv (into LV), q_tv (into RV) [ml/s]; mean pulmonary-vein (stressed)
@@ -293,6 +301,7 @@ def gas_rhs(x, P_L, regime, f_O2_i, f_CO2_i, q_pa, V_pv, q_mv, V_lv, q_tv, V_rv,
     dx[G_RV] = k_rv * (c_O2_ret - c_O2_rv)
     dx[G_RV + 1] = k_rv * (c_CO2_ret - c_CO2_rv)
     dx[G_RV + 2] = k_rv * (z_ret - z_rv)
+    return J1_O2 + J2_O2, J1_CO2 + J2_CO2
 
 
 @kernel

@@ -23,8 +23,8 @@ from .gas_laws import (co2_pressure, hco3_equilibrium, mwc_saturation, o2_pressu
                        o2_pressure_near)
 from .jit import kernel, window_kernel
 from .lungs import (G_HPV, G_LV, G_PV, G_RV, G_U2, GAS_STATES, N_GAS, airflow,
-                    alveolar_pressure, gas_exchange, gas_rhs, hpv_activation, hpv_rhs, inspired_gas,
-                    mixed_alveolar, perfusion_shares)
+                    alveolar_pressure, exchange_ml_min, gas_rhs, hpv_activation, hpv_rhs,
+                    inspired_gas, mixed_alveolar, perfusion_shares)
 from .signals import ACTUATION, BLOOD_GASES
 from .transport import (AHEAD_COLUMNS, COL_TISSUE, arterial_lookahead, brain_flow,
                         brain_window, initial_contents, new_ring, ring_lookup_from, ring_push,
@@ -114,7 +114,6 @@ def process_window(t0, dt, n, x, ring, meta, ahead, P_L, E_lv, E_rv, tau, fio2, 
         q_av, q_sa, q_tv, q_pa, q_mv = q_mean[0], q_mean[1], q_mean[2], q_mean[4], q_mean[5]
         if monitor:
             mon[15, i], mon[16, i], mon[17, i] = q_av, q_sa, q_pa
-            mon[25, i], mon[26, i] = gas_exchange(gx, P_A - lp.p_w, q_pa, p_O2_v, lp, bp)
         V_pv = 0.5 * cp.C_pv * (P_pv0 + y[3])
         V_lv = 0.5 * (V_lv0 + y[4])
         V_rv = 0.5 * (V_rv0 + y[5])
@@ -130,8 +129,10 @@ def process_window(t0, dt, n, x, ring, meta, ahead, P_L, E_lv, E_rv, tau, fio2, 
         # --- gas states (RK4), inspired-gas regime from the step start (S.9-S.10)
         regime, f_O2_i, f_CO2_i = inspired_gas(q0, x[I_VI], gx[1], gx[2], x[I_FD], x[I_FD + 1],
                                                fio2[i], fico2[i], lp)
-        gas_rhs(gx, P_L[i], regime, f_O2_i, f_CO2_i, q_pa, V_pv, q_mv, V_lv, q_tv, V_rv,
-                c_O2_ret, c_CO2_ret, z_ret, p_O2_v, lp, bp, k1)
+        J_O2, J_CO2 = gas_rhs(gx, P_L[i], regime, f_O2_i, f_CO2_i, q_pa, V_pv, q_mv, V_lv,
+                              q_tv, V_rv, c_O2_ret, c_CO2_ret, z_ret, p_O2_v, lp, bp, k1)
+        if monitor:                           # the step-start exchange (lungs.gas_exchange)
+            mon[25, i], mon[26, i] = exchange_ml_min(J_O2, J_CO2)
         for j in range(N_GAS):
             tmp[j] = gx[j] + 0.5 * dt * k1[j]
         gas_rhs(tmp, P_L[i], regime, f_O2_i, f_CO2_i, q_pa, V_pv, q_mv, V_lv, q_tv, V_rv,
