@@ -119,19 +119,6 @@ def hpv_activation(p_O2_al, lp):
 
 
 @inline_kernel
-def hpv_rhs(x, dry, lp, dx):
-    """dx[hpv_1], dx[hpv_2] [1/s]: each unit's vasoconstriction follows its alveolar pO2
-    (x's fractions times P_A - p_w = ``dry`` [mmHg]) with the lag tau_hpv.
-
-    Not part of :func:`gas_rhs`: a lag of a minute need not be evaluated at every Runge-Kutta
-    stage of a 1 ms step. The window loop advances it once per step from the step's start
-    (explicit Euler, dt / tau_hpv ~ 2e-5; :func:`process.process_window`), the reference
-    solver with the other states."""
-    dx[G_HPV] = (hpv_activation(x[1] * dry, lp) - x[G_HPV]) / lp.tau_hpv
-    dx[G_HPV + 1] = (hpv_activation(x[G_U2] * dry, lp) - x[G_HPV + 1]) / lp.tau_hpv
-
-
-@inline_kernel
 def perfusion_shares(x, lp):
     """(w_1, w_2) [1]: the two ventilated units' shares of the non-shunt pulmonary flow, their
     baseline shares 1 - q_2, q_2 each narrowed by its vasoconstriction state (x hpv_1, hpv_2)."""
@@ -274,7 +261,9 @@ def gas_rhs(x, P_L, regime, f_O2_i, f_CO2_i, q_pa, V_pv, q_mv, V_lv, q_tv, V_rv,
     else:
         for j in range(G_U2, G_U2 + 5):
             dx[j] = 0.0
-    dx[G_HPV] = dx[G_HPV + 1] = 0.0             # the slow vasoconstriction: hpv_rhs
+    # vasoconstriction follows each unit's alveolar pO2 with the lag tau_hpv
+    dx[G_HPV] = (hpv_activation(x[1] * dry, lp) - x[G_HPV]) / lp.tau_hpv
+    dx[G_HPV + 1] = (hpv_activation(x[G_U2] * dry, lp) - x[G_HPV + 1]) / lp.tau_hpv
 
     # Mixing chambers (S.22). The pulmonary veins mix the units' capillary outflows and the
     # shunt in their stressed volume C_pv P_pv [CHOICE; the spec passes it through]: the

@@ -23,7 +23,7 @@ from .gas_laws import (co2_pressure, hco3_equilibrium, mwc_saturation, o2_pressu
                        o2_pressure_near)
 from .jit import kernel, window_kernel
 from .lungs import (G_HPV, G_LV, G_PV, G_RV, G_U2, GAS_STATES, N_GAS, airflow,
-                    alveolar_pressure, exchange_ml_min, gas_rhs, hpv_activation, hpv_rhs,
+                    alveolar_pressure, exchange_ml_min, gas_rhs, hpv_activation,
                     inspired_gas, mixed_alveolar, perfusion_shares)
 from .signals import ACTUATION, BLOOD_GASES
 from .transport import (AHEAD_COLUMNS, COL_TISSUE, arterial_lookahead, brain_flow,
@@ -147,9 +147,6 @@ def process_window(t0, dt, n, x, ring, meta, ahead, P_L, E_lv, E_rv, tau, fio2, 
                 c_O2_ret, c_CO2_ret, z_ret, p_O2_v, lp, bp, k4)
         for j in range(N_GAS):
             x[j] = gx[j] + dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
-        hpv_rhs(gx, P_A - lp.p_w, lp, k1)      # the slow vasoconstriction, once per step
-        x[G_HPV] = gx[G_HPV] + dt * k1[G_HPV]
-        x[G_HPV + 1] = gx[G_HPV + 1] + dt * k1[G_HPV + 1]
 
         # --- discrete updates: inspired volume, dead-space latch, delay histories
         if q0 > 0.0:

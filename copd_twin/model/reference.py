@@ -112,7 +112,7 @@ from .controller import Controller, controller_window, oscillator_rhs
 from .gas_laws import (co2_pressure, hco3_equilibrium, mwc_saturation,
                        o2_pressure)
 from .jit import kernel
-from .lungs import (G_U2, GAS_STATES, N_GAS, airflow, alveolar_pressure, gas_exchange, gas_rhs, hpv_rhs,
+from .lungs import (G_U2, GAS_STATES, N_GAS, airflow, alveolar_pressure, gas_exchange, gas_rhs,
                     inspired_gas, mixed_alveolar, perfusion_shares)
 from .loop import Trace
 from .params import Params
@@ -256,7 +256,6 @@ def _model_rhs(t, y, s, dy):
     gas_rhs(y[0:N_GAS], P_L, int(u[U_REG]), u[U_FO2], u[U_FCO2], q[4], cp.C_pv * ycv[3], q[5],
             ycv[4], q[2], ycv[5], s.look[0], s.look[1], s.look[2], o2_pressure(y[G_RV], bp),
             lp, bp, dy[0:N_GAS])
-    hpv_rhs(y[0:N_GAS], alveolar_pressure(y[0], P_L, lp) - lp.p_w, lp, dy[0:N_GAS])
     dy[I_XM] = -mp.k1 * x_m + mp.k2 * u[U_RP]                    # S.37
     dy[I_TH] = u[U_H] / 60.0                                     # S.40
     dy[I_A], dy[I_HP] = oscillator_rhs(y[I_A], y[I_HP], u[U_G], s.op)
