@@ -4,8 +4,8 @@ The levels are those a clinician can set (``LEVELS``: air, the Venturi masks 24,
 40 and 60 %, 50 % between; a nasal cannula's 1-4 L/min give about 24-36 %, see
 ``model.scenario.cannula_fio2``). The steady state is the mean over the last ``STEADY_S`` of
 the horizon. SpO2 rises with the inspired O2, so the lowest level that reaches the band's
-lower edge is found by bisection (3-4 forecasts of 8 levels, not 8); if it overshoots the upper
-edge no level holds the band, which is said. The PaCO2 it costs is its steady PaCO2 against
+lower edge is found by bisection (air, then 3 of the 7 other levels: 4 forecasts, not 8); if it
+overshoots the upper edge no level holds the band, which is said. The PaCO2 it costs is its steady PaCO2 against
 the one on the lowest level (air unless the levels say otherwise).
 """
 
@@ -72,19 +72,17 @@ def titrate(fork, scenario, target: Target, intervention, horizon: float, rules=
                                    horizon, rules)
         return tried[lv].end(target.signal, STEADY_S)
 
-    lo, hi = 0, len(levels)            # the answer's index lies in [lo, hi); hi: none
+    # the answer's index lies in [lo, hi], hi = len(levels) meaning none: after the baseline,
+    # a bisection over the other levels, the top one run only if every level below falls short
+    lo, hi = 1, len(levels)
     if steady(0) >= target.lo:
         hi = 0
-    elif steady(len(levels) - 1) < target.lo:
-        lo = hi = len(levels)
-    else:
-        lo, hi = 1, len(levels) - 1
-        while lo < hi:
-            mid = (lo + hi) // 2
-            if steady(mid) >= target.lo:
-                hi = mid
-            else:
-                lo = mid + 1
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if steady(mid) >= target.lo:
+            hi = mid
+        else:
+            lo = mid + 1
     chosen = levels[hi] if hi < len(levels) else None
     holds = chosen is not None and steady(levels.index(chosen)) <= target.hi
     return Titration(target, chosen, holds, tried, levels[0])
