@@ -112,12 +112,17 @@ def forecast_rules(rules) -> list:
     return [dataclasses.replace(r, source=SOURCE) for r in rules if r.signal in VITALS]
 
 
+DERIVED = ("ring", "ahead", "gases")     # the process states the digest leaves out
+
+
 def state_digest(state: dict) -> bytes:
-    """A digest of a process state between windows, its delay ring left out (the ring is the
-    history of the other states: equal states, equal ring, in a run from one start)."""
+    """A digest of a process state between windows, without its delay ring and what is read
+    from it (the ring is the history of the other states: equal states, equal ring, in a run
+    from one start; the look-ahead ``ahead`` and the next window's ``gases`` are computed from
+    the ring and x). Hashing those 100 kB was ~6 % of a rolling forecast's window."""
     h = hashlib.blake2b(digest_size=16)
     for key in sorted(state):
-        if key != "ring":
+        if key not in DERIVED:
             h.update(np.ascontiguousarray(state[key]).data)
     return h.digest()
 
