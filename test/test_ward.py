@@ -10,6 +10,7 @@ from copd_twin.model.config import preset_params
 from copd_twin.model.loop import ClosedLoop
 from copd_twin.model.params import Params
 from copd_twin.model.scenario import Scenario, Spirometry, hypercapnia_steps, hypoxia_steps
+from copd_twin.model.signals import LOOP
 from copd_twin.model.ward import Ward, grid_key
 
 WINDOWS = 60
@@ -105,3 +106,43 @@ def test_patients_of_other_time_grids_are_refused():
         Ward([Params(), fine])
     with pytest.raises(ValueError, match="at least one patient"):
         Ward([])
+
+
+def test_each_ward_block_alone_equals_the_scalar_blocks_fed_the_same_inputs():
+    """What a ward's block node runs: one WardBlock of a kind, fed each window the (N, fields,
+    n) stack of the scalar loops' own inputs, gives each patient's scalar outputs, monitors
+    and states bit for bit; a patient held upstream (status != 0) is left as it was."""
+    from copd_twin.model.loop import STAGES
+    from copd_twin.model.ward import STAGE_CLASSES, Slices
+    pats = patients()[:4]
+    loops = [ClosedLoop(p, s) for p, s in pats]
+    stages = {name: STAGE_CLASSES[name]([lp.blocks[name] for lp in loops], Slices(4, 2))
+              for name in loops[0].ORDER}
+    states = {name: st.initial_state() for name, st in stages.items()}
+    for w in range(8):
+        held = 2 if w == 5 else -1                  # patient 2 held in window 5
+        frozen = {name: {k: v[2].copy() for k, v in states[name].items()} for name in states}
+        results = [loop.step() for loop in loops]
+        for topic, name in STAGES:
+            sig = next(s for s in LOOP if s.topic == topic)
+            u = np.stack([[res["signals"][topic][f[0]] for f in sig.fields] for res in results])
+            status = np.zeros(4, dtype=np.int64)
+            if held >= 0:
+                status[held] = 1
+            out, mon = stages[name].advance(w, states[name], u, status)
+            for p, loop in enumerate(loops):
+                if p == held:
+                    for k, v in states[name].items():
+                        assert np.array_equal(v[p], frozen[name][k]), (w, name, k)
+                    v_loop = loop.states[name]          # the held one rejoins from the loop
+                    for k, v in v_loop.items():
+                        states[name][k][p] = v
+                    continue
+                want = (results[p]["signals"][stages[name].output_signal.topic]
+                        if name != "process" else None)
+                if want is not None:
+                    assert np.array_equal(out[p], np.stack([want[f[0]] for f in
+                                                            stages[name].output_signal.fields]))
+                assert np.array_equal(mon[p], results[p]["monitors"][name]), (w, p, name)
+                for k, v in loop.states[name].items():
+                    assert np.array_equal(states[name][k][p], v), (w, p, name, k)

@@ -1,16 +1,23 @@
-"""A ward: the closed loops of N patients advanced together, one compiled call per window.
+"""A ward: the closed loops of N patients advanced together, one compiled call per block kind
+and window.
 
-Each patient keeps its own parameters, scenario and block states. A window of the whole ward is
-one call of :func:`ward_window`: a loop over the patients around the four blocks' own window
-kernels, the very functions :class:`~copd_twin.model.loop.ClosedLoop` calls, with the same
-arguments in the same order (the per-patient values are read from each patient's own block
-objects). So every patient of a ward
-equals its scalar loop bit for bit (``test/test_ward.py``); what the ward saves is what the
-scalar loop spends in Python per patient and window (four ``advance`` calls, their input
-checks, the scenario look-ups). With ``threads`` > 1 the window's patients are cut into slices
-that the ward's threads take from a queue, one compiled call per slice (the kernels release the
-GIL): a thread that the machine's load delays leaves its next slices to the others, where a
-static partition (numba's prange) waits for it at the end of every window.
+Each patient keeps its own parameters, scenario and block states. A block kind of the whole
+ward is a :class:`WardBlock` (:class:`WardSensor`, :class:`WardController`,
+:class:`WardActuator`, :class:`WardProcess`): a window of it is one call of its kernel
+(:func:`ward_sense` ...), a loop over the patients around the block's own window kernel, the
+very function :class:`~copd_twin.model.loop.ClosedLoop` calls, with the same arguments in the
+same order (the per-patient values are read from each patient's own block object). So every
+patient of a ward equals its scalar loop bit for bit (``test/test_ward.py``); what the ward
+saves is what the scalar loop spends in Python per patient and window (four ``advance`` calls,
+their input checks, the scenario look-ups). :class:`Ward` runs the four in the loop's order
+in-process (the engine of studies, cohorts and the fit); a ward's block node runs one.
+With ``threads`` > 1 the window's patients are cut into slices that the ward's threads take
+from a queue, one compiled call per slice (the kernels release the GIL): a thread that the
+machine's load delays leaves its next slices to the others, where a static partition (numba's
+prange) waits for it at the end of every window.
+
+A patient whose block input is not finite is held from that block on for the window (its
+``status`` names the block and the field; the scalar loop raises there) while the others go on.
 
 Layout, struct of arrays with the patient axis first: ``signals[topic]`` is (N, fields, n),
 ``monitors[block]`` (N, series, n), each block state array (N, ...) holding at row p what
@@ -34,9 +41,9 @@ from .actuator import actuator_window
 from .block import all_finite
 from .controller import controller_window
 from .jit import kernel
-from .loop import ORDER, Trace, check_memory, make_blocks
+from .loop import ORDER, STAGES, Trace, check_memory, make_blocks
 from .params import Params
-from .process import N_MON, process_window
+from .process import process_window
 from .scenario import Scenario
 from .sensor import sense_window
 from .signals import LOOP
@@ -55,28 +62,29 @@ def first_bad_row(a):
 
 
 @kernel
-def ward_window(lo, hi, t0, dt, n, monitor, keep_gases, status, clamped,
-                gases, sig_gases, sensed, drive, act, cmon, amon, pmon,
-                sens, x_c, osc, ramp, chemo, cflow, hrate, lungs, tab_g, tab_rr, tab_a, tab_c,
-                reflex_every, x_a, muscle, heart, spiro,
-                x_p, ring, meta, ahead, fio2, fico2, met, blood, circ, transp, n_sub,
-                brain_every, ws_q, ws_g, ws_f, ws_k1, ws_k2, ws_y1, ws_m, ws_piv,
-                q_mean, gx, k1, k2, k3, k4, tmp, look):
-    """One window of patients lo..hi-1: sensor, controller, actuator, process (loop.ORDER),
-    each block's kernel called as its ``advance`` calls it. A patient whose block input is not
-    finite stops there for this window, with ``status`` naming the block and the field (the
-    scalar loop raises at that point); the other patients go on."""
+def ward_sense(lo, hi, status, gases, sens, sensed):
+    """The sensor of patients lo..hi-1 over one window (as ``Sensor.advance`` calls it); a
+    patient already held (``status`` != 0) is skipped, one whose input is not finite is held
+    with ``status`` naming the field."""
     for p in range(lo, hi):
-        status[p] = 0
+        if status[p] != 0:
+            continue
         g = gases[p]
-        if keep_gases:
-            sig_gases[p, :, :] = g
         bad = first_bad_row(g)
         if bad >= 0:
             status[p] = 1 + bad
             continue
+        sense_window(g[0], g[1], g[2], g[3], g[4], g[5], sens[p], sensed[p])
+
+
+@kernel
+def ward_control(lo, hi, dt, n, status, sensed, x_c, osc, ramp, chemo, cflow, hrate, lungs,
+                 tab_g, tab_rr, tab_a, tab_c, reflex_every, drive, cmon):
+    """The controller of patients lo..hi-1 (``Controller.advance``), as :func:`ward_sense`."""
+    for p in range(lo, hi):
+        if status[p] != 0:
+            continue
         s = sensed[p]
-        sense_window(g[0], g[1], g[2], g[3], g[4], g[5], sens[p], s)
         bad = first_bad_row(s)
         if bad >= 0:
             status[p] = 1 + _FIELDS + bad
@@ -85,6 +93,16 @@ def ward_window(lo, hi, t0, dt, n, monitor, keep_gases, status, clamped,
         controller_window(dt, n, x_c[p], s[0], s[1], s[3], s[4], osc[p], ramp[p], chemo[p],
                           cflow[p], hrate[p], lungs[p].V_D, tab_g[p], tab_rr[p], tab_a[p],
                           tab_c[p], reflex_every[p], d[0], d[1], cmon[p])
+
+
+@kernel
+def ward_actuate(lo, hi, t0, dt, n, status, drive, x_a, muscle, lungs, heart, spiro, act,
+                 amon):
+    """The actuator of patients lo..hi-1 (``Actuator.advance``), as :func:`ward_sense`."""
+    for p in range(lo, hi):
+        if status[p] != 0:
+            continue
+        d = drive[p]
         bad = first_bad_row(d)
         if bad >= 0:
             status[p] = 1 + 2 * _FIELDS + bad
@@ -92,6 +110,19 @@ def ward_window(lo, hi, t0, dt, n, monitor, keep_gases, status, clamped,
         a = act[p]
         actuator_window(t0, dt, n, x_a[p], d[0], d[1], muscle[p], lungs[p].P_m, heart[p],
                         spiro[p], a[0], a[1], a[2], a[3], a[4], amon[p])
+
+
+@kernel
+def ward_process(lo, hi, t0, dt, n, monitor, status, clamped, act, x_p, ring, meta, ahead,
+                 fio2, fico2, met, lungs, blood, circ, transp, cflow, n_sub, brain_every, gases,
+                 pmon, ws_q, ws_g, ws_f, ws_k1, ws_k2, ws_y1, ws_m, ws_piv, q_mean, gx, k1, k2,
+                 k3, k4, tmp, look):
+    """The process of patients lo..hi-1 (``Process.advance``), as :func:`ward_sense`; its
+    output, the next window's blood gases, replaces ``gases`` in place."""
+    for p in range(lo, hi):
+        if status[p] != 0:
+            continue
+        a = act[p]
         bad = first_bad_row(a)
         if bad >= 0:
             status[p] = 1 + 3 * _FIELDS + bad
@@ -99,7 +130,7 @@ def ward_window(lo, hi, t0, dt, n, monitor, keep_gases, status, clamped,
         clamped[p] += process_window(
             t0, dt, n, x_p[p], ring[p], meta[p], ahead[p], a[0], a[2], a[3], a[4], fio2[p],
             fico2[p], met[p], lungs[p], blood[p], circ[p], transp[p], cflow[p], n_sub[p],
-            brain_every[p], monitor, g, pmon[p], ws_q[p], ws_g[p], ws_f[p], ws_k1[p],
+            brain_every[p], monitor, gases[p], pmon[p], ws_q[p], ws_g[p], ws_f[p], ws_k1[p],
             ws_k2[p], ws_y1[p], ws_m[p], ws_piv[p], q_mean[p], gx[p], k1[p], k2[p], k3[p],
             k4[p], tmp[p], look[p])
 
@@ -130,8 +161,187 @@ def records(groups: Sequence) -> np.ndarray:
     return a.view(np.recarray)     # its rows read by attribute in plain Python too (no JIT)
 
 
+class Slices:
+    """The patients 0..N-1 of a ward cut into slices that ``threads`` threads take from a
+    queue, one compiled call per slice (the kernels release the GIL): a thread that the
+    machine's load delays leaves its next slices to the others."""
+
+    def __init__(self, n_pat: int, threads: int):
+        self.n_pat, self.threads = n_pat, threads
+        self._pool = None
+        size = -(-n_pat // (SLICES_PER_THREAD * threads))
+        self._slices = [(lo, min(lo + size, n_pat)) for lo in range(0, n_pat, size)]
+
+    def run(self, kernel, *args) -> None:
+        """kernel(lo, hi, *args) over every slice; returns when all are done."""
+        if self.threads == 1:
+            kernel(0, self.n_pat, *args)
+            return
+        if self._pool is None:
+            self._pool = cf.ThreadPoolExecutor(self.threads, thread_name_prefix="ward")
+            weakref.finalize(self, self._pool.shutdown, wait=False)
+        for f in [self._pool.submit(kernel, lo, hi, *args) for lo, hi in self._slices]:
+            f.result()
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown()
+            self._pool = None
+
+
+class WardBlock:
+    """One block kind for every patient of a ward: a window of all of them in one compiled
+    call per slice of patients. What a ward's block node runs; :class:`Ward` composes the
+    four. ``blocks``: each patient's own block of this kind (its parameters and scenario;
+    one grid). Its per-patient values are read from those blocks, so patient p equals its
+    scalar block bit for bit.
+
+    :meth:`advance` takes the window's input as one (N, fields, n) array and the patients'
+    ``status`` (int64, N: 0 to advance, else held: skipped, as a patient whose input is not
+    finite is from here on, its status naming the block and field); it returns the output
+    (N, fields, n) and monitors (N, series, n), the block's buffers, valid until the next
+    window."""
+
+    kernel = None
+
+    def __init__(self, blocks: Sequence, slices: Slices):
+        first = blocks[0]
+        self.blocks, self.slices = list(blocks), slices
+        self.name, self.monitors = first.name, first.monitors
+        self.input_signal, self.output_signal = first.input_signal, first.output_signal
+        self.n, self.dt = first.n, first.dt
+        n_pat = len(self.blocks)
+        self.out = np.zeros((n_pat, len(first.output_names), self.n))
+        self.mon = np.zeros((n_pat, len(first.monitors), self.n))
+
+    def __len__(self) -> int:
+        return len(self.blocks)
+
+    def records(self, group: str) -> np.ndarray:
+        return records([getattr(b.params, group) for b in self.blocks])
+
+    def initial_state(self) -> dict:
+        """Every patient's ``initial_state``, stacked on a leading patient axis."""
+        states = [b.initial_state() for b in self.blocks]
+        out = {}
+        for key, arr in states[0].items():
+            check_memory(len(states) * arr.nbytes, f"a ward of {len(states)} patients")
+            out[key] = np.empty((len(states),) + arr.shape, arr.dtype)
+            for p, st in enumerate(states):
+                out[key][p] = st[key]
+        return out
+
+    def advance(self, k: int, state: dict, u: np.ndarray, status: np.ndarray) -> tuple:
+        self.slices.run(self.kernel, *self.arguments(k, state, u, status))
+        return self.out, self.mon
+
+    def arguments(self, k: int, state: dict, u: np.ndarray, status: np.ndarray) -> tuple:
+        raise NotImplementedError
+
+
+class WardSensor(WardBlock):
+    kernel = staticmethod(ward_sense)
+
+    def __init__(self, blocks, slices):
+        super().__init__(blocks, slices)
+        self._sens = self.records("sensor")
+
+    def arguments(self, k, state, u, status):
+        return status, u, self._sens, self.out
+
+
+class WardController(WardBlock):
+    kernel = staticmethod(ward_control)
+
+    def __init__(self, blocks, slices):
+        super().__init__(blocks, slices)
+        self._groups = tuple(self.records(g) for g in ("oscillator", "ramp", "chemoreflex",
+                                                       "cerebral_flow", "heart_rate", "lungs"))
+        self._tables = tuple(np.stack([b._tables[j] for b in self.blocks]) for j in range(4))
+        self._every = np.array([b._every for b in self.blocks], dtype=np.int64)
+
+    def arguments(self, k, state, u, status):
+        return (self.dt, self.n, status, u, state["x"], *self._groups, *self._tables,
+                self._every, self.out, self.mon)
+
+
+class WardActuator(WardBlock):
+    kernel = staticmethod(ward_actuate)
+
+    def __init__(self, blocks, slices):
+        super().__init__(blocks, slices)
+        self._groups = tuple(self.records(g) for g in ("muscle", "lungs", "heart"))
+        self._spiro = records([b.scenario.spirometry for b in self.blocks])
+
+    def arguments(self, k, state, u, status):
+        return (k * self.n * self.dt, self.dt, self.n, status, u, state["x"], *self._groups,
+                self._spiro, self.out, self.mon)
+
+
+class WardProcess(WardBlock):
+    """The process of every patient; its output, the next window's blood gases, is its state's
+    ``gases`` (updated in place: the array :meth:`advance` returns)."""
+    kernel = staticmethod(ward_process)
+
+    def __init__(self, blocks, slices):
+        super().__init__(blocks, slices)
+        n_pat, n = len(self.blocks), self.n
+        self._groups = tuple(self.records(g) for g in ("lungs", "blood", "circulation",
+                                                       "transport", "cerebral_flow"))
+        self._n_sub = np.array([b._n_sub for b in self.blocks], dtype=np.int64)
+        self._brain_every = np.array([b._brain_every for b in self.blocks], dtype=np.int64)
+        # the process's scratch: per patient, as each Process holds its own
+        ws = [(b._ws.q, b._ws.g, b._ws.f, b._ws.k1, b._ws.k2, b._ws.y1, b._ws.m, b._ws.piv,
+               *b._scratch) for b in self.blocks]
+        self._scratch = [np.stack([w[j] for w in ws]) for j in range(len(ws[0]))]
+        self.clamped_lookups = np.zeros(n_pat, dtype=np.int64)
+        self.monitoring = True     # False: the process monitors are not computed
+        self._no_mon = np.empty((n_pat, len(self.monitors), 0))
+        self._inputs = {name: np.empty((n_pat, n)) for name in ("fio2", "fico2", "met")}
+        # the scenario inputs: a constant scenario's once, the others' every window, each
+        # distinct scenario evaluated once for all its patients
+        self._varying = {}
+        for p, b in enumerate(self.blocks):
+            sc = b.scenario
+            if all(len(steps) == 1 for steps in (sc.fio2, sc.fico2, sc.metabolism)):
+                self._fill_inputs(sc, [p], np.zeros(n))
+            else:
+                self._varying.setdefault(sc, []).append(p)
+        self._varying = {sc: np.array(idx) for sc, idx in self._varying.items()}
+
+    def initial_output(self, state: dict) -> np.ndarray:
+        """The blood gases of window 0 (N, fields, n)."""
+        return state["gases"]
+
+    def _fill_inputs(self, s: Scenario, idx, t: np.ndarray) -> None:
+        self._inputs["fio2"][idx] = s.fio2_at(t)
+        self._inputs["fico2"][idx] = s.fico2_at(t)
+        self._inputs["met"][idx] = s.metabolism_at(t)
+
+    def arguments(self, k, state, u, status):
+        n, dt = self.n, self.dt
+        if self._varying:
+            t = (k * n + np.arange(n)) * dt                    # Block.window_times
+            for sc, idx in self._varying.items():
+                self._fill_inputs(sc, idx, t)
+        return (k * n * dt, dt, n, self.monitoring, status, self.clamped_lookups, u,
+                state["x"], state["ring"], state["ring_meta"], state["ahead"],
+                self._inputs["fio2"], self._inputs["fico2"], self._inputs["met"],
+                *self._groups, self._n_sub, self._brain_every, state["gases"],
+                self.mon if self.monitoring else self._no_mon, *self._scratch)
+
+    def advance(self, k, state, u, status):
+        super().advance(k, state, u, status)
+        return state["gases"], (self.mon if self.monitoring else None)
+
+
+STAGE_CLASSES = {"sensor": WardSensor, "controller": WardController, "actuator": WardActuator,
+                 "process": WardProcess}
+
+
 class Ward:
-    """N patients' closed loops, advanced one window at a time in one compiled call.
+    """N patients' closed loops, advanced one window at a time: each block kind in one
+    compiled call (:class:`WardBlock`), in the loop's order.
 
     ``patients``: (Params, Scenario) pairs (a bare Params: the default scenario). ``threads``:
     how many threads share the patients (None: one per core of this process)."""
@@ -150,71 +360,31 @@ class Ward:
         self.params = [p for p, _ in pairs]
         self.scenarios = [s for _, s in pairs]
         self.threads = max(1, min(len(pairs), _cores() if threads is None else int(threads)))
-        self._pool = None
-        first = self.params[0]
-        self.dt = first.numerics.dt
-        self.k = 0
-        self.monitoring = True     # False: the process monitors are not computed
-        self._setup(pairs)
-
-    # --- construction: every per-patient value from the patient's own blocks -------------
-    def _setup(self, pairs) -> None:
-        n_pat = len(pairs)
+        self._slices = Slices(len(pairs), self.threads)
         blocks = [make_blocks(p, s) for p, s in pairs]
         self.layout = dict(blocks[0])     # what every patient's blocks declare (names, monitors)
-        self.n = blocks[0]["process"].n
-        self._state = {}
-        for p, blk in enumerate(blocks):
-            for name, b in blk.items():
-                for key, arr in b.initial_state().items():
-                    if p == 0:
-                        check_memory(n_pat * arr.nbytes, f"a ward of {n_pat} patients")
-                        self._state[(name, key)] = np.empty((n_pat,) + arr.shape, arr.dtype)
-                    self._state[(name, key)][p] = arr
-        procs = [blk["process"] for blk in blocks]
-        ctrls = [blk["controller"] for blk in blocks]
-        # the process's scratch: per patient, as each Process holds its own
-        ws = [(pr._ws.q, pr._ws.g, pr._ws.f, pr._ws.k1, pr._ws.k2, pr._ws.y1, pr._ws.m,
-               pr._ws.piv, *pr._scratch) for pr in procs]
-        self._scratch = [np.stack([w[j] for w in ws]) for j in range(len(ws[0]))]
-        rec = lambda get: records([get(p) for p in self.params])      # noqa: E731
-        self._groups = {
-            "sens": rec(lambda p: p.sensor), "osc": rec(lambda p: p.oscillator),
-            "ramp": rec(lambda p: p.ramp), "chemo": rec(lambda p: p.chemoreflex),
-            "cflow": rec(lambda p: p.cerebral_flow), "hrate": rec(lambda p: p.heart_rate),
-            "lungs": rec(lambda p: p.lungs), "muscle": rec(lambda p: p.muscle),
-            "heart": rec(lambda p: p.heart), "blood": rec(lambda p: p.blood),
-            "circ": rec(lambda p: p.circulation), "transp": rec(lambda p: p.transport),
-            "spiro": records([s.spirometry for s in self.scenarios]),
-        }
-        for j, name in enumerate(("tab_g", "tab_rr", "tab_a", "tab_c")):
-            self._groups[name] = np.stack([c._tables[j] for c in ctrls])
-        self._reflex_every = np.array([c._every for c in ctrls], dtype=np.int64)
-        self._n_sub = np.array([pr._n_sub for pr in procs], dtype=np.int64)
-        self._brain_every = np.array([pr._brain_every for pr in procs], dtype=np.int64)
-        self.clamped_lookups = np.zeros(n_pat, dtype=np.int64)
-        self._status = np.zeros(n_pat, dtype=np.int64)
-        n = self.n
-        self._inputs = {name: np.empty((n_pat, n)) for name in ("fio2", "fico2", "met")}
-        # the scenario inputs: a constant scenario's once, the others' every window, each
-        # distinct scenario evaluated once for all its patients
-        self._varying = {}
-        for p, s in enumerate(self.scenarios):
-            if all(len(steps) == 1 for steps in (s.fio2, s.fico2, s.metabolism)):
-                self._fill_inputs(s, [p], np.zeros(n))
-            else:
-                self._varying.setdefault(s, []).append(p)
-        self._varying = {s: np.array(idx) for s, idx in self._varying.items()}
-        self._out = {"signals": {sig.topic: np.zeros((n_pat, len(sig.fields), n))
-                                 for sig in LOOP},
-                     "monitors": {name: np.zeros((n_pat, len(b.monitors), n))
-                                  for name, b in self.layout.items()}}
-        self._no_pmon = np.empty((n_pat, N_MON, 0))
+        self.stages = {name: STAGE_CLASSES[name]([blk[name] for blk in blocks], self._slices)
+                       for name in ORDER}
+        self._state = {name: st.initial_state() for name, st in self.stages.items()}
+        first = self.params[0]
+        self.dt = first.numerics.dt
+        self.n = self.stages["process"].n
+        self.k = 0
+        self._status = np.zeros(len(pairs), dtype=np.int64)
+        self._gases = np.zeros_like(self._state["process"]["gases"])
+        self._out = {"signals": {}, "monitors": {}}
 
-    def _fill_inputs(self, s: Scenario, idx, t: np.ndarray) -> None:
-        self._inputs["fio2"][idx] = s.fio2_at(t)
-        self._inputs["fico2"][idx] = s.fico2_at(t)
-        self._inputs["met"][idx] = s.metabolism_at(t)
+    @property
+    def monitoring(self) -> bool:
+        return self.stages["process"].monitoring
+
+    @monitoring.setter
+    def monitoring(self, on: bool) -> None:
+        self.stages["process"].monitoring = bool(on)
+
+    @property
+    def clamped_lookups(self) -> np.ndarray:
+        return self.stages["process"].clamped_lookups
 
     # --- the ward ----------------------------------------------------------------------
     def __len__(self) -> int:
@@ -227,10 +397,8 @@ class Ward:
     def states(self, p: int) -> dict:
         """Patient p's block states, ``ClosedLoop.states``' layout (views: writes go to the
         ward)."""
-        out = {name: {} for name in ORDER}
-        for (name, key), arr in self._state.items():
-            out[name][key] = arr[p]
-        return out
+        return {name: {key: arr[p] for key, arr in self._state[name].items()}
+                for name in ORDER}
 
     def step(self) -> dict:
         """Advance every patient one window; return the signals and monitors of it
@@ -241,48 +409,24 @@ class Ward:
         return self._out
 
     def _window(self, keep_gases: bool) -> None:
-        k, n, dt = self.k, self.n, self.dt
-        if self._varying:
-            t = (k * n + np.arange(n)) * dt                    # Block.window_times
-            for s, idx in self._varying.items():
-                self._fill_inputs(s, idx, t)
-        st, sc, ls, out = self._state, self._scratch, self._groups, self._out
-        sig, mon = out["signals"], out["monitors"]
-        args = (
-            k * n * dt, dt, n, self.monitoring, keep_gases, self._status, self.clamped_lookups,
-            st[("process", "gases")], sig["blood_gases"], sig["sensed_gases"], sig["drive"],
-            sig["actuation"], mon["controller"], mon["actuator"],
-            mon["process"] if self.monitoring else self._no_pmon,
-            ls["sens"], st[("controller", "x")], ls["osc"], ls["ramp"], ls["chemo"],
-            ls["cflow"], ls["hrate"], ls["lungs"], ls["tab_g"], ls["tab_rr"], ls["tab_a"],
-            ls["tab_c"], self._reflex_every, st[("actuator", "x")], ls["muscle"], ls["heart"],
-            ls["spiro"], st[("process", "x")], st[("process", "ring")],
-            st[("process", "ring_meta")], st[("process", "ahead")], self._inputs["fio2"],
-            self._inputs["fico2"], self._inputs["met"], ls["blood"], ls["circ"], ls["transp"],
-            self._n_sub, self._brain_every, *sc)
-        if self.threads == 1:
-            ward_window(0, len(self), *args)
-        else:
-            pool = self._threads()
-            for f in [pool.submit(ward_window, lo, hi, *args) for lo, hi in self._slices]:
-                f.result()
+        status = self._status
+        status[:] = 0
+        value = self._state["process"]["gases"]
+        if keep_gases:                       # the process overwrites them with the next ones
+            np.copyto(self._gases, value)
+        sig, mon = self._out["signals"], self._out["monitors"]
+        for (topic, name) in STAGES:
+            sig[topic] = self._gases if topic == LOOP[0].topic else value
+            value, mon[name] = self.stages[name].advance(self.k, self._state[name], value,
+                                                         status)
+        mon["process"] = self.stages["process"].mon
         self.k += 1
-        if self._status.any():
+        if status.any():
             raise ValueError(self._failure())
-
-    def _threads(self) -> cf.ThreadPoolExecutor:
-        if self._pool is None:
-            self._pool = cf.ThreadPoolExecutor(self.threads, thread_name_prefix="ward")
-            weakref.finalize(self, self._pool.shutdown, wait=False)
-            size = -(-len(self) // (SLICES_PER_THREAD * self.threads))
-            self._slices = [(lo, min(lo + size, len(self))) for lo in range(0, len(self), size)]
-        return self._pool
 
     def close(self) -> None:
         """Stop the ward's threads (they stop with the ward anyway)."""
-        if self._pool is not None:
-            self._pool.shutdown()
-            self._pool = None
+        self._slices.close()
 
     def _failure(self) -> str:
         """The scalar loop's message for each patient whose block input was not finite."""
