@@ -18,6 +18,8 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import math
+import queue
+import threading
 from typing import Callable
 
 import numpy as np
@@ -182,29 +184,66 @@ class Run:
         return int(round(seconds / self.window))
 
     def advance(self, windows: int, each: Callable | None = None) -> None:
-        """``windows`` more windows; ``each(k, step result)`` after each."""
-        f, loop = self.fork, self.loop
-        first = loop.k == f.k
+        """``windows`` more windows; ``each(k, step result)`` after each.
+
+        The model runs a window ahead in a thread of its own (its kernels release the GIL)
+        while this thread reads the vital signs of the window before: on two cores a forecast
+        costs about its physics in wall time, not physics plus vital signs. The windows, and
+        so the numbers, are those of the loop stepped alone."""
         t_new = np.empty(windows)
         new = {s: np.empty(windows) for s in VITALS}
-        for w in range(windows):
-            k = loop.k
-            if self.digests is not None:
-                self.digests[k] = state_digest(loop.states["process"])
-            partial = first and w == 0 and f.start
-            res = loop.step(start=f.start, value=f.value) if partial else loop.step()
-            if each is not None:
-                each(k, res)
-            mons = {**f.monitors, **res["monitors"]} if partial else res["monitors"]
-            for b in MONITORED:
-                self.predictor.add_window(b, k * self.window, self.dt,
-                                          self.blocks[b].monitor_names, mons[b])
-            t = t_new[w] = self.predictor.latest
-            breath = self.predictor.breaths.all_at(t)[0]     # = predict(s, t), in one pass
-            for s in VITALS:
-                new[s][w] = breath[s] if s in breath else float(self.predictor.predict(s, t)[0])
+        steps = queue.Queue(maxsize=2)          # bounded: the model is at most 2 windows ahead
+        stop = threading.Event()
+        worker = threading.Thread(target=self._produce, args=(windows, steps, stop),
+                                  name="forecast", daemon=True)
+        worker.start()
+        try:
+            for w in range(windows):
+                item = steps.get()
+                if isinstance(item, BaseException):
+                    raise item
+                k, digest, partial, res = item
+                if digest is not None:
+                    self.digests[k] = digest
+                if each is not None:
+                    each(k, res)
+                mons = {**self.fork.monitors, **res["monitors"]} if partial else res["monitors"]
+                for b in MONITORED:
+                    self.predictor.add_window(b, k * self.window, self.dt,
+                                              self.blocks[b].monitor_names, mons[b])
+                t = t_new[w] = self.predictor.latest
+                breath = self.predictor.breaths.all_at(t)[0]     # = predict(s, t), in one pass
+                for s in VITALS:
+                    new[s][w] = (breath[s] if s in breath
+                                 else float(self.predictor.predict(s, t)[0]))
+        finally:
+            stop.set()
+            while worker.is_alive():            # unblock a producer waiting on a full queue
+                try:
+                    steps.get(timeout=0.05)
+                except queue.Empty:
+                    pass
+            worker.join()
         self.t = np.concatenate([self.t, t_new])
         self.vitals = {s: np.concatenate([self.vitals[s], new[s]]) for s in VITALS}
+
+    def _produce(self, windows: int, steps: queue.Queue, stop: threading.Event) -> None:
+        """The model's side of :meth:`advance`: (k, digest, partial, step result) per window,
+        or the exception that stopped it."""
+        f, loop = self.fork, self.loop
+        first = loop.k == f.k
+        try:
+            for w in range(windows):
+                if stop.is_set():
+                    return
+                k = loop.k
+                digest = (state_digest(loop.states["process"]) if self.digests is not None
+                          else None)
+                partial = bool(first and w == 0 and f.start)
+                res = loop.step(start=f.start, value=f.value) if partial else loop.step()
+                steps.put((k, digest, partial, res))
+        except BaseException as e:          # noqa: BLE001 - handed to the reading thread
+            steps.put(e)
 
     def drop_before(self, k: int) -> None:
         """Forget the windows before k (a rolling forecast moved past them)."""
