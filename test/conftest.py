@@ -96,11 +96,28 @@ def pytest_report_header(config):
             f'venv python: {VENV_PYTHON} (tests run by {sys.executable})']
 
 
+# The model's compiled kernels, loaded (or compiled into the disk cache) once before the
+# workers start: else, in a fresh clone, every worker and the node processes of the first ROS
+# tests compile the same kernels at once (~25 s of CPU each).
+PREWARM = """
+from copd_twin.model.loop import ClosedLoop
+from copd_twin.model.params import Params
+from copd_twin.model.ward import Ward
+ClosedLoop().run(1.0, record=False)
+Ward([Params(), Params()], threads=1).run(1.0, record=False)
+"""
+
+
 def pytest_configure(config):
     # the controller (or a run without xdist) claims the block; xdist workers, started after
     # this, inherit it through the environment
     if 'PYTEST_XDIST_WORKER' not in os.environ:
         os.environ['COPD_TWIN_TEST_DOMAIN_BLOCK'] = str(_claim_domain_block())
+        if VENV_PYTHON.exists():
+            res = subprocess.run([str(VENV_PYTHON), '-c', PREWARM], cwd=REPO_ROOT,
+                                 capture_output=True, text=True, stdin=subprocess.DEVNULL)
+            if res.returncode != 0:       # the tests that need the model report it
+                print(f'conftest: warming the kernels failed: {res.stderr[-500:]}')
     config.addinivalue_line('markers', 'slow: takes minutes (e.g. the headless-browser check '
                                        'of the web viewer); deselect with -m "not slow"')
 
