@@ -222,13 +222,13 @@ class WardBlock:
 
     def initial_state(self) -> dict:
         """Every patient's ``initial_state``, stacked on a leading patient axis."""
-        states = [b.initial_state() for b in self.blocks]
-        out = {}
-        for key, arr in states[0].items():
-            check_memory(len(states) * arr.nbytes, f"a ward of {len(states)} patients")
-            out[key] = np.empty((len(states),) + arr.shape, arr.dtype)
-            for p, st in enumerate(states):
-                out[key][p] = st[key]
+        n_pat, out = len(self.blocks), {}
+        for p, b in enumerate(self.blocks):       # one patient's arrays at a time (the ring)
+            for key, arr in b.initial_state().items():
+                if p == 0:
+                    check_memory(n_pat * arr.nbytes, f"a ward of {n_pat} patients")
+                    out[key] = np.empty((n_pat,) + arr.shape, arr.dtype)
+                out[key][p] = arr
         return out
 
     def advance(self, k: int, state: dict, u: np.ndarray, status: np.ndarray) -> tuple:
