@@ -155,3 +155,15 @@ def test_a_gap_asked_for_in_vain_is_given_up_and_the_rest_goes_on():
     assert t.asking(give_up=2) == (4, 4) and t.given_up == [2]    # 2 skipped, 4 asked next
     assert t.asking(give_up=2) == (4, 4) and t.asking(give_up=2) is None
     assert t.given_up == [2, 4] and t.low == 6 and t.has_through(5)
+
+
+def test_a_reader_there_at_the_start_asks_for_the_first_windows_it_missed():
+    t = IndexTrack()
+    t.expect_from(0)                                 # it saw the run start
+    assert t.add(2) and t.add(3) and t.gap() == (0, 1)
+    late = IndexTrack()
+    assert late.add(2) and late.add(3) and late.add(5)   # window 0 and 1 came before the clock
+    late.expect_from(0)
+    assert late.gap() == (0, 1) and late.add(0) and late.add(1) and late.gap() == (4, 4)
+    assert late.low == 4 and not late.add(3)
+    assert late.add(4) and late.low == 6 and late.has_through(5)

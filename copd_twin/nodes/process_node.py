@@ -9,6 +9,7 @@ process monitors ``f_O2_m``, ``f_CO2_m`` record what was used). The topics keep 
 values (transient local), so a restarted process gets the one in force.
 """
 
+import math
 
 from rcl_interfaces.msg import ParameterType
 
@@ -23,6 +24,17 @@ from .protocol import guarded, run_node
 
 # driven setting (streams.topics.DRIVEN_SETTINGS) -> (its check, what it is)
 CHECKS = {"fio2": (check_fio2, "inspired O2"), "fico2": (check_fico2, "inspired CO2")}
+
+
+def first_step_at(t: float, dt: float) -> float:
+    """Start [s] of the first block step at or after t: where a setting stamped t takes
+    effect (a scenario step holds from its start on, Scenario._at; step j starts at j dt)."""
+    j = max(0, math.ceil(t / dt))
+    while j > 0 and (j - 1) * dt >= t:
+        j -= 1
+    while j * dt < t:
+        j += 1
+    return j * dt
 
 
 class ProcessNode(BlockNode):
@@ -56,8 +68,9 @@ class ProcessNode(BlockNode):
         self.counts[f"{field}_settings"] += 1
         # the rule of the module docstring, told: windows before self.k are already advanced
         window = self.window_ns * 1e-9
+        start = first_step_at(max(t, self.k * window), self.block.dt)
         self.get_logger().info(f"{topic} {value:g} stamped {t:.3f} s, received before "
-                               f"window {self.k}: in force from {max(t, self.k * window):.3f} s")
+                               f"window {self.k}: in force from {start:.3f} s")
 
     @property
     def checkpoint_first(self) -> bool:

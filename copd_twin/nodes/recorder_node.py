@@ -173,6 +173,12 @@ class RecorderNode(TwinNode):
             if ns <= self.last_clock:
                 self.counts["duplicate"] += 1
                 return
+            if ns == 0 and self.last_clock < 0:
+                # the run's start (/clock is volatile: a late joiner never gets 0): every
+                # window from 0 was sent after it, so one missed before the first that came
+                # (a writer matched late) is asked for like any gap
+                for w in self.tracks.values():
+                    w.expect_from(0)
             self.last_clock = ns
         ts = max(self.get_clock().now().nanoseconds, self.last_ts)
         self.last_ts = ts

@@ -159,14 +159,24 @@ class IndexTrack:
 
     def __init__(self):
         self.low = None
+        self.first = None             # the lowest index the track starts from
         self.ahead = set()
         self.asked = 0                # requests made for the current gap
         self.given_up = []            # indices asked for ``give_up`` times in vain
 
+    def expect_from(self, index: int) -> None:
+        """The reader was there when index ``index`` was sent (it saw the run start): what it
+        lacks from there on is a gap to ask for, even before the first one it received."""
+        if self.first is None:
+            self.low = self.first = index
+        elif index < self.first:
+            self.ahead.update(range(self.first, self.low))
+            self.low = self.first = index
+
     def add(self, index: int) -> bool:
         """Take ``index``; False if it was received before (a duplicate)."""
         if self.low is None:
-            self.low = index
+            self.low = self.first = index
         if index < self.low or index in self.ahead:
             return False
         self.ahead.add(index)
