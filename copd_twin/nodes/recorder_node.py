@@ -18,7 +18,8 @@ Windows are idempotent by index: a window message whose index this recorder alre
 that topic (re-sent after a block restart), or a ``/clock`` value not above the last one, is
 not written again (counted ``duplicate``). A window that did not arrive while a later one did
 (a block restarted in a container whose new writer the recorder matched late) is asked for
-as a block asks for its input: ``requests`` and ``need`` = {producer's output topic:
+as a block asks for its input (so are the first windows of a topic missed by a recorder that
+saw the run start, ``/clock`` 0): ``requests`` and ``need`` = {producer's output topic:
 [first, last]} (the run of windows missing) in the recorder's status, at once and every
 ``RESEND_PERIOD``; the producer re-sends what it has of it from its cache and it is written
 late (bag timestamps stay monotonic). While the run ends, the last windows still missing
