@@ -202,18 +202,3 @@ def two_hosts():
     finally:
         _ip('netns', 'del', a)
         _ip('netns', 'del', b)
-
-
-# Modules of the longest tests (30-90 s each on 2 cores, `--durations`, December 25), run
-# first: the workers then end on short tests together, where a long one started last kept
-# one busy while the other sat idle.
-LONG_FIRST = ('test_viz_browser', 'test_whatif_viz', 'test_whatif_ros', 'test_reliability',
-              'test_fleet', 'test_streams_ros', 'test_fit_gas_exchange', 'test_studies',
-              'test_sdc', 'test_colcon', 'test_stability', 'test_whatif_study', 'test_cohort',
-              'test_install', 'test_distributed')
-
-
-def pytest_collection_modifyitems(config, items):
-    rank = {name: i for i, name in enumerate(LONG_FIRST)}
-    items.sort(key=lambda item: rank.get(item.module.__name__.rpartition('.')[2],
-                                         len(LONG_FIRST)))
