@@ -309,10 +309,6 @@ class WardProcess(WardBlock):
                 self._varying.setdefault(sc, []).append(p)
         self._varying = {sc: np.array(idx) for sc, idx in self._varying.items()}
 
-    def initial_output(self, state: dict) -> np.ndarray:
-        """The blood gases of window 0 (N, fields, n)."""
-        return state["gases"]
-
     def _fill_inputs(self, s: Scenario, idx, t: np.ndarray) -> None:
         self._inputs["fio2"][idx] = s.fio2_at(t)
         self._inputs["fico2"][idx] = s.fico2_at(t)
@@ -332,7 +328,7 @@ class WardProcess(WardBlock):
 
     def advance(self, k, state, u, status):
         super().advance(k, state, u, status)
-        return state["gases"], (self.mon if self.monitoring else None)
+        return state["gases"], self.mon        # mon left as it was when not monitoring
 
 
 STAGE_CLASSES = {"sensor": WardSensor, "controller": WardController, "actuator": WardActuator,
@@ -419,7 +415,6 @@ class Ward:
             sig[topic] = self._gases if topic == LOOP[0].topic else value
             value, mon[name] = self.stages[name].advance(self.k, self._state[name], value,
                                                          status)
-        mon["process"] = self.stages["process"].mon
         self.k += 1
         if status.any():
             raise ValueError(self._failure())
