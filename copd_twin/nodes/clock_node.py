@@ -27,7 +27,7 @@ from .pacing import MODES, RATE_RANGE
 from .parameters import declare, declare_double, declare_string
 from .protocol import (BLOCK_NAMES, CLOCK_TOPIC, COORDINATOR, MISSING_AFTER, QOS_CLOCK, QOS_LOOP,
                        QOS_STATUS_READER, STATUS_TOPIC, TwinNode, cdr_window_index, guarded,
-                       loop_topics, message_class, run_node, time_msg)
+                       log_at, loop_topics, message_class, run_node, time_msg)
 
 TICK_PERIOD = 0.05        # s (wall) between the coordinator's periodic transitions
 RESTARTS_ENV = "COPD_TWIN_RESTARTS"   # set by the launcher: how often this node was restarted
@@ -133,7 +133,7 @@ class ClockNode(TwinNode):
         self.counts[reason] += 1
 
     def log(self, level: str, text: str) -> None:
-        getattr(self.get_logger(), level)(text)
+        log_at(self.get_logger(), level, text)
 
     def own_links(self) -> tuple:
         return self.readers(), self.matched()

@@ -184,6 +184,18 @@ def guarded(fn):
     return wrapper
 
 
+
+def log_at(logger, level: str, text: str) -> None:
+    """Log ``text`` at ``level`` ('info', 'warning' or 'error') from one call site per severity:
+    rclpy keys a logger's context by its caller's line and raises ValueError when one line
+    logs at two severities."""
+    if level == "error":
+        logger.error(text)
+    elif level == "warning":
+        logger.warning(text)
+    else:
+        logger.info(text)
+
 class TwinNode(Node):
     """A participant of a twin: status handshake, diagnostics, wall timers, clean finish."""
 
