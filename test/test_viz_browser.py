@@ -2,7 +2,7 @@
 only) with a recording of the twin and renders it; the captures are docs/viewer.png (README)
 and docs/spirometry_copd.png (the Spirometry tab of copd-all: the scooped forced limb).
 
-Slow (1.5-2 min: the web viewer renders with a software rasterizer); skipped when chromium is
+Slow (20-40 s each: the web viewer renders with a software rasterizer); skipped when chromium is
 not installed (``.ci/run`` installs it: ``apt-get install -y chromium``).
 """
 import io
@@ -29,6 +29,11 @@ REPO = Path(__file__).resolve().parent.parent
 SCREENSHOT = REPO / "docs" / "viewer.png"
 SPIRO_SCREENSHOT = REPO / "docs" / "spirometry_copd.png"
 LOAD_TIMEOUT = 240.0       # s (outer bound) for the viewer to load and render
+# The software rasterizer's cost goes with the pixels: at 1280 x 800 the viewer renders in
+# about 15 s alone (1600 x 1000: 25 s) and a screenshot costs ~1.5 s, so the page is looked
+# at every few seconds rather than every 10
+VIEWPORT = (1280, 800)
+LOOK_EVERY = 4.0           # s between screenshots
 MIN_COLORS = 2000          # the loading page has < 1000 distinct colours, a rendered one > 5000
 
 
@@ -59,13 +64,13 @@ def _render(tmp_path, loop, duration, ready=lambda png: True, then=None, **bluep
     rr.disconnect(recording=rec)
 
     with ViewerServer(free_port(), free_port(), files=[rrd]) as server:
-        browser = Browser(1600, 1000)
+        browser = Browser(*VIEWPORT)
         try:
             browser.navigate(server.web_url)
             deadline = time.monotonic() + scaled(LOAD_TIMEOUT)
             best, last = None, None
             while time.monotonic() < deadline:
-                time.sleep(10)
+                time.sleep(LOOK_EVERY)
                 png = browser.screenshot()
                 colors = _stats(png)[0]
                 done = ready(png)
