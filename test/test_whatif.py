@@ -134,6 +134,34 @@ def test_each_rule_fires_at_the_first_window_its_condition_holds():
     assert len(out['per_minute']['t']) == 1
 
 
+def test_first_firings_equal_the_observers_engine_fed_every_sample():
+    """forecast.firings_of feeds each rule from its first violating sample on: the same first
+    firings as the AlertEngine fed every window of every vital sign in the observer's order
+    (holds, hysteresis and gaps of NaN included)."""
+    from copd_twin.streams.alerts import RAISED, AlertEngine
+    rules = forecast.forecast_rules(load_config('config/streams_copd.yaml')['rules'])
+    rng = np.random.default_rng(5)
+    t = 100.0 + np.arange(900.0)
+    for trial in range(6):
+        vitals = {}
+        for s in forecast.VITALS:
+            lims = [r.limit for r in rules if r.signal == s] or [50.0]
+            wave = np.mean(lims) + (1 + trial) * np.sin(t / (20 + 7 * trial)) * np.ptp(lims + [10])
+            v = wave + rng.normal(0, 1.0, t.size)
+            v[rng.random(t.size) < 0.05] = np.nan
+            vitals[s] = v
+        engine, want = AlertEngine(rules), {r.name: None for r in rules}
+        for w, tw in enumerate(t):
+            for s in forecast.VITALS:
+                if np.isfinite(vitals[s][w]):
+                    for ev in engine.on_sample(s, float(tw), float(vitals[s][w]), source='forecast'):
+                        if ev.state == RAISED and want[ev.name] is None:
+                            want[ev.name] = (float(tw), float(vitals[s][w]), ev.text)
+        got = forecast.firings_of(rules, t, vitals)
+        assert {n: None if f is None else (f.t, f.value, f.text) for n, f in got.items()} == want
+        assert any(f is not None for f in got.values())
+
+
 @pytest.mark.parametrize('spec, field', [
     ({'fio2': 1.5}, 'fio2'), ({'fio2': [[0, 0.3], [-5, 0.4]]}, 'fio2[1].t'),
     ({'fico2': 0.5}, 'fico2'), ({'metabolism': 9}, 'metabolism'),

@@ -10,32 +10,69 @@ import shutil
 from pathlib import Path
 
 import numba
+from numba.core.caching import UserProvidedCacheLocator
 
 _DISABLED = os.environ.get("COPD_TWIN_NO_JIT", "") not in ("", "0")
 _PREFIX = "kernels-"
+_KEEP = 4        # digests kept side by side: checkouts, worktrees and installs of other versions
+
+
+def _model_digest() -> str:
+    model = Path(__file__).resolve().parent
+    digest = hashlib.sha256()
+    for src in sorted(model.glob("*.py")):
+        digest.update(src.name.encode() + b"\0" + src.read_bytes())
+    return digest.hexdigest()[:16]
+
+
+def _writable(path: Path) -> bool:
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        return os.access(path, os.W_OK)
+    except OSError:
+        return False
 
 
 def _keyed_cache_dir() -> Path:
     """Numba checks a cached kernel against its own source file only, yet the kernels it calls
     from other modules are compiled into it: after a change to, say, transport.py, the cached
     process_window would run the old look-up. The cache is therefore kept in a directory named
-    by a digest of all model sources (under NUMBA_CACHE_DIR if set, else __pycache__), and the
-    directories of older digests are removed."""
+    by a digest of all model sources, under NUMBA_CACHE_DIR if set, else the user's cache
+    (``$XDG_CACHE_HOME/copd_twin``, ``~/.cache/copd_twin``), else the package's __pycache__.
+    Every copy of the same sources (the checkout, a wheel or colcon install, a worktree) finds
+    its kernels there (:class:`ByDigestLocator`); the least recently used digests beyond
+    the newest ``_KEEP`` are removed."""
     model = Path(__file__).resolve().parent
-    digest = hashlib.sha256()
-    for src in sorted(model.glob("*.py")):
-        digest.update(src.name.encode() + b"\0" + src.read_bytes())
-    base = Path(numba.config.CACHE_DIR) if numba.config.CACHE_DIR else model / "__pycache__"
-    here = base / (_PREFIX + digest.hexdigest()[:16])
-    if base.is_dir():
-        for old in base.glob(_PREFIX + "*"):
-            if old != here:
-                shutil.rmtree(old, ignore_errors=True)
+    if numba.config.CACHE_DIR:
+        base = Path(numba.config.CACHE_DIR)
+    else:
+        user = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "copd_twin"
+        base = user if _writable(user) else model / "__pycache__"
+    here = base / (_PREFIX + _model_digest())
+    if _writable(here):
+        os.utime(here)                     # used now: the cleanup keeps the recently used
+        others = sorted((d for d in base.glob(_PREFIX + "*") if d != here),
+                        key=lambda d: d.stat().st_mtime, reverse=True)
+        for old in others[_KEEP - 1:]:
+            shutil.rmtree(old, ignore_errors=True)
     return here
+
+
+class ByDigestLocator(UserProvidedCacheLocator):
+    """Numba's locator for NUMBA_CACHE_DIR without the hash of the source's absolute folder
+    in the path: the digest folder already names the sources, so copies of them installed
+    elsewhere share the compiled kernels (numba still checks each kernel's source file by
+    its content)."""
+
+    @classmethod
+    def get_suitable_cache_subpath(cls, py_file):
+        return os.path.basename(os.path.dirname(os.path.abspath(py_file)))
 
 
 if not _DISABLED:
     numba.config.CACHE_DIR = str(_keyed_cache_dir())
+    if not numba.config.CACHE_LOCATOR_CLASSES:       # unless the user chose locators
+        numba.config.CACHE_LOCATOR_CLASSES = f"{__name__}.{ByDigestLocator.__name__}"
 
 
 def _compile(fn, **options):

@@ -131,20 +131,26 @@ def state_digest(state: dict) -> bytes:
 
 def firings_of(rules, t: np.ndarray, vitals: dict) -> dict:
     """When each forecast rule first fires over the series ``vitals`` at times ``t``: the
-    observer's AlertEngine fed the samples in the order the observer sees them (each window,
-    each vital sign)."""
-    engine = AlertEngine(forecast_rules(rules))
-    by_name = {r.name: r for r in engine.rules}
-    out = {name: None for name in by_name}
-    for w, tw in enumerate(t):
-        for s in VITALS:
-            v = float(vitals[s][w])
-            if not math.isfinite(v):
-                continue
-            for ev in engine.on_sample(s, float(tw), v, source=SOURCE):
-                if ev.state == RAISED and out[ev.name] is None:
-                    r = by_name[ev.name]
-                    out[ev.name] = Firing(ev.name, s, float(tw), v, r.limit, r.below, ev.text)
+    observer's AlertEngine fed the samples as the observer sees them, one rule at a time (the
+    rules of an engine do not interact) and from the rule's first violating sample on (before
+    it the rule's state stays idle): a rule that never goes past its limit costs one array
+    comparison, not an engine call per window."""
+    out = {}
+    for rule in forecast_rules(rules):
+        v = np.asarray(vitals[rule.signal], dtype=float)
+        ok = np.isfinite(v)
+        hits = np.flatnonzero(ok & rule.violated(np.where(ok, v, 0.0)))
+        out[rule.name] = None
+        if not hits.size:
+            continue
+        engine = AlertEngine([rule])
+        for w in np.flatnonzero(ok[hits[0]:]) + hits[0]:
+            ev = next((e for e in engine.on_sample(rule.signal, float(t[w]), float(v[w]),
+                                                   source=SOURCE) if e.state == RAISED), None)
+            if ev is not None:
+                out[rule.name] = Firing(rule.name, rule.signal, float(t[w]), float(v[w]),
+                                        rule.limit, rule.below, ev.text)
+                break
     return out
 
 
