@@ -108,6 +108,13 @@ Ward([Params(), Params()], threads=1).run(1.0, record=False)
 """
 
 
+def pytest_xdist_auto_num_workers(config):
+    """``-n auto``: one worker more than the cores. Many integration tests wait on DDS
+    discovery and on realtime runs with a core idle; on the 2-core machine three workers took
+    the suite from 16 to 13.5 min (two: 960 s, three: 805 s, same head)."""
+    return (os.cpu_count() or 1) + 1
+
+
 def pytest_configure(config):
     # the controller (or a run without xdist) claims the block; xdist workers, started after
     # this, inherit it through the environment
