@@ -99,13 +99,34 @@ def pytest_report_header(config):
 # The model's compiled kernels, loaded (or compiled into the disk cache) once before the
 # workers start: else, in a fresh clone, every worker and the node processes of the first ROS
 # tests compile the same kernels at once (~25 s of CPU each).
-PREWARM = """
+# The kernels every worker needs, compiled once before the workers start, in two processes at
+# once (a fresh clone: ~35 s instead of ~65 s in one; workers compiling them at once under the
+# suite's load took minutes): the loop's, the reference solver's and the PH scan's; the ward's.
+PREWARM = ("""
+from copd_twin.model.config import load_params
 from copd_twin.model.loop import ClosedLoop
+from copd_twin.model.reference import Reference
+from copd_twin.model.scenario import Scenario
+from copd_twin.model.params import Circulation
+from copd_twin.studies.ph_scan import circulation_run
+ClosedLoop().run(1.0, record=False)
+Reference(load_params('healthy'), Scenario(duration=1.0)).advance(10)
+circulation_run(Circulation(), duration=0.1, last=0.05)
+""", """
 from copd_twin.model.params import Params
 from copd_twin.model.ward import Ward
-ClosedLoop().run(1.0, record=False)
 Ward([Params(), Params()], threads=1).run(1.0, record=False)
-"""
+""")
+
+
+def _prewarm() -> None:
+    procs = [subprocess.Popen([str(VENV_PYTHON), '-c', code], cwd=REPO_ROOT,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                              stdin=subprocess.DEVNULL) for code in PREWARM]
+    for p in procs:
+        _, err = p.communicate()
+        if p.returncode != 0:         # the tests that need the kernels report it
+            print(f'conftest: warming the kernels failed: {err[-500:]}')
 
 
 def pytest_xdist_auto_num_workers(config):
@@ -121,10 +142,7 @@ def pytest_configure(config):
     if 'PYTEST_XDIST_WORKER' not in os.environ:
         os.environ['COPD_TWIN_TEST_DOMAIN_BLOCK'] = str(_claim_domain_block())
         if VENV_PYTHON.exists():
-            res = subprocess.run([str(VENV_PYTHON), '-c', PREWARM], cwd=REPO_ROOT,
-                                 capture_output=True, text=True, stdin=subprocess.DEVNULL)
-            if res.returncode != 0:       # the tests that need the model report it
-                print(f'conftest: warming the kernels failed: {res.stderr[-500:]}')
+            _prewarm()
     config.addinivalue_line('markers', 'slow: takes minutes (e.g. the headless-browser check '
                                        'of the web viewer); deselect with -m "not slow"')
 

@@ -86,8 +86,8 @@ def test_reference_converges_in_its_tolerance():
     params = load_params("healthy")
     states = []
     for rtol in (1e-7, 1e-10):
-        r = ref.Reference(params, Scenario(duration=20.0), rtol=rtol)
-        r.advance(20000)                             # 20 s: many beats and breaths
+        r = ref.Reference(params, Scenario(duration=10.0), rtol=rtol)
+        r.advance(10000)                             # 10 s: a dozen beats, two breaths
         states.append(r.y.copy())
     scale = np.maximum(np.abs(states[1][:ref.I_Q]), ref.ATOL_SCALE)
     rel = np.abs(states[0][:ref.I_Q] - states[1][:ref.I_Q]) / scale

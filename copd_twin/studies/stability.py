@@ -460,7 +460,7 @@ def _settings(protocol: Protocol) -> Settings:
 
 
 def _variants(protocol: Protocol) -> tuple:
-    return VARIANTS[:2] if protocol.quick else VARIANTS
+    return VARIANTS[:1] if protocol.quick else VARIANTS       # quick: the current parameters
 
 
 def tasks(protocol: Protocol, options: dict) -> list:
