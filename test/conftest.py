@@ -129,6 +129,7 @@ def _prewarm() -> None:
             print(f'conftest: warming the kernels failed: {err[-500:]}')
 
 
+@pytest.hookimpl(optionalhook=True)      # pytest -p no:xdist knows no such hook
 def pytest_xdist_auto_num_workers(config):
     """``-n auto``: one worker more than the cores. Many integration tests wait on DDS
     discovery and on realtime runs with a core idle; on the 2-core machine three workers took
