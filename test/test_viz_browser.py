@@ -50,20 +50,22 @@ def _stats(png: bytes):
 
 
 def _render(tmp_path, loop, duration, ready=lambda png: True, then=None, **blueprint):
-    """Log ``loop`` for ``duration`` s (then ``then(logger, loop)``), load the recording in the
-    web viewer and screenshot it once the page no longer changes and ``ready(png)`` (its PNG
-    bytes, the best seen if never), after checking the page rendered."""
-    rrd = tmp_path / "twin.rrd"
-    rec = rr.RecordingStream("copd_twin")
-    rec.save(str(rrd), default_blueprint=build_blueprint(live=True, **blueprint))
-    log = TwinLogger(rec)
-    log_loop(log, loop, duration)
-    if then is not None:
-        then(log, loop)
-    log.close()
-    rr.disconnect(recording=rec)
-
-    with ViewerServer(free_port(), free_port(), files=[rrd]) as server:
+    """Log ``loop`` for ``duration`` s (then ``then(logger, loop)``) into a viewer server, load
+    the web viewer and screenshot it once the page no longer changes and ``ready(png)`` (its
+    PNG bytes, the best seen if never), after checking the page rendered. The data goes to the
+    server over gRPC as the viz node sends it (the server keeps it for the viewer that connects
+    later); a server given the data as a file spins a core for as long as it runs (rerun 0.41)."""
+    with ViewerServer(free_port(), free_port()) as server:
+        rec = rr.RecordingStream("copd_twin")
+        rec.connect_grpc(server.grpc_url, default_blueprint=build_blueprint(live=True,
+                                                                            **blueprint))
+        log = TwinLogger(rec)
+        log_loop(log, loop, duration)
+        if then is not None:
+            then(log, loop)
+        log.close()
+        rec.flush()
+        rr.disconnect(recording=rec)
         browser = Browser(*VIEWPORT)
         try:
             browser.navigate(server.web_url)

@@ -178,6 +178,19 @@ def _serve_until_interrupted(server, out) -> None:
         pass
 
 
+def send_rrd(server, path: Path) -> None:
+    """The recordings and blueprint of the .rrd file ``path`` sent to ``server``'s gRPC proxy
+    (which keeps them for the viewers that connect). Not ``rerun FILE.rrd``: a server given a
+    file spins a core for as long as it runs (rerun 0.41, measured: 1.0 core idle)."""
+    import rerun as rr
+    from .recordings import APPLICATION_ID
+    rec = rr.RecordingStream(APPLICATION_ID)
+    rec.connect_grpc(server.grpc_url)
+    rr.log_file_from_path(path, recording=rec)
+    rec.flush()
+    rr.disconnect(recording=rec)
+
+
 def cmd_view(args, out=sys.stdout) -> int:
     from ..streams.bagfile import unfinished_segment
     path = unfinished_segment(Path(args.file))       # a killed recorder's FILE.part/
@@ -191,7 +204,8 @@ def cmd_view(args, out=sys.stdout) -> int:
     from .server import ViewerServer
     ports = _ports(args.rerun_port, args.rerun_web_port)
     if suffix == ".rrd":
-        with ViewerServer(*ports, files=[path]) as server:
+        with ViewerServer(*ports) as server:
+            send_rrd(server, path)
             _serve_until_interrupted(server, out)
         return 0
     import rerun as rr
