@@ -133,7 +133,7 @@ def test_kill9_of_a_container_restarts_its_nodes_and_every_patient_completes(ros
     """kill -9 of the container of every patient's process block, or of every coordinator:
     each node is started again from its own checkpoint, every run completes, bit-identical."""
     presets = {'bed1': 'healthy', 'bed2': 'small-airways'}
-    n = 600                     # lockstep at ~40-90x: >= 6 s, long enough to be killed mid-run
+    n = 1500                    # lockstep at ~40-90x: both long enough to be killed mid-run
     fleet = write_fleet(tmp_path / 'fleet.yaml', [
         {'id': pid, 'preset': preset, 'record': str(tmp_path / f'{pid}.mcap')}
         for pid, preset in presets.items()], mode='lockstep', duration=n)

@@ -17,8 +17,8 @@ from copd_twin.streams.alerts import RAISED, load_config
 from copd_twin.whatif import fork, request
 from copd_twin.whatif.answer import answer
 
-STEP_AT = 360.0            # s: the scenario's hypoxic step, far ahead of the first forecast
-SCENARIO = f"name: step\nduration: 460.0\nfio2: [[0.0, 0.21], [{STEP_AT}, 0.12]]\n"
+STEP_AT = 300.0            # s: the scenario's hypoxic step, far ahead of the first forecast
+SCENARIO = f"name: step\nduration: 420.0\nfio2: [[0.0, 0.21], [{STEP_AT}, 0.12]]\n"
 
 
 def whatif(env, *args):
@@ -48,7 +48,7 @@ def test_whatif_node_answers_exactly_and_warns_before_the_twin_gets_there(procs,
     listener = procs.start(LISTENER, ns, str(out), '400', '--until-done', name='listener')
     procs.wait_line(listener, 'ready')
     twin = procs.start('-m', 'copd_twin.launch', '--scenario', str(scen), '--mode', 'realtime',
-                       '--rate', '10', '--namespace', ns, '--no-viz', '--observe',
+                       '--rate', '6', '--namespace', ns, '--no-viz', '--observe',
                        '--whatif', '30', '--warn-horizon', '600', name='twin')
     procs.wait_line(twin, 'what-if ready', 120)
     procs.wait_line(twin, 'first prediction', 120)        # the twin runs: checkpoints exist
