@@ -174,6 +174,7 @@ class RecorderNode(TwinNode):
             if ns <= self.last_clock:
                 self.counts["duplicate"] += 1
                 return
+            self.check_clock_gap(ns)
             if ns == 0 and self.last_clock < 0:
                 # the run's start (/clock is volatile: a late joiner never gets 0): every
                 # window from 0 was sent after it, so one missed before the first that came
@@ -185,6 +186,19 @@ class RecorderNode(TwinNode):
         self.last_ts = ts
         self.bag.write(conn, ts, raw)
         self.written += 1
+
+    def check_clock_gap(self, ns: int) -> None:
+        """In lockstep every window's /clock comes once; values skipped were lost with their
+        writer (a coordinator killed -9 before this recorder had them: /clock is volatile and
+        a restarted coordinator re-publishes only the clock it reached, since an older one
+        would set every node's sim time back). Reported as a ``gap``, not written."""
+        info = self.run_info or {}
+        w = int(info.get("window_ns") or 0)
+        if info.get("mode") != "lockstep" or w <= 0 or self.last_clock < 0 \
+                or ns - self.last_clock <= w:
+            return
+        self.report("gap", f"/clock {(self.last_clock + w) * 1e-9:g}-{(ns - w) * 1e-9:g} s "
+                           f"never arrived (lost with their writer); recorded without them")
 
     def diagnostic_values(self) -> dict:
         return {"messages": self.written, "path": str(self.bag.path)}
