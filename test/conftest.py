@@ -96,12 +96,10 @@ def pytest_report_header(config):
             f'venv python: {VENV_PYTHON} (tests run by {sys.executable})']
 
 
-# The model's compiled kernels, loaded (or compiled into the disk cache) once before the
-# workers start: else, in a fresh clone, every worker and the node processes of the first ROS
-# tests compile the same kernels at once (~25 s of CPU each).
-# The kernels every worker needs, compiled once before the workers start, in two processes at
-# once (a fresh clone: ~35 s instead of ~65 s in one; workers compiling them at once under the
-# suite's load took minutes): the loop's, the reference solver's and the PH scan's; the ward's.
+# The kernels every worker needs (the loop's, the reference solver's and the PH scan's; the
+# ward's), loaded or compiled into the disk cache once before the workers start, in two
+# processes at once (a fresh clone: ~35 s instead of ~65 s in one): else every worker and the
+# node processes of the first ROS tests compile the same kernels at once under the suite's load.
 PREWARM = ("""
 from copd_twin.model.config import load_params
 from copd_twin.model.loop import ClosedLoop

@@ -16,6 +16,7 @@ import pytest
 pytest.importorskip("rerun")
 
 from copd_twin.viz.server import ViewerServer, free_port  # noqa: E402
+from twin_runs import children_of  # noqa: E402
 from waiting import scaled
 
 REPO = Path(__file__).resolve().parent.parent
@@ -100,17 +101,6 @@ def test_busy_port_is_refused_with_a_clear_message():
             ViewerServer(port, free_port()).start()
 
 
-def _descendants(pid: int) -> list:
-    """The command lines of pid's descendant processes."""
-    out, todo = [], [pid]
-    while todo:
-        p = todo.pop()
-        for child in Path(f"/proc/{p}/task/{p}/children").read_text().split():
-            todo.append(int(child))
-            out.append(Path(f"/proc/{child}/cmdline").read_bytes().replace(b"\0", b" ").decode())
-    return out
-
-
 def test_view_command_serves_an_rrd_on_loopback_only(tmp_path, venv_python):
     import rerun as rr
     rrd = tmp_path / "x.rrd"
@@ -131,7 +121,7 @@ def test_view_command_serves_an_rrd_on_loopback_only(tmp_path, venv_python):
         socks = listening(proc.pid)
         assert socks == {("127.0.0.1", grpc), ("127.0.0.1", web)}, socks
         # the file goes to the server over gRPC: a server given it as an argument spins a core
-        servers = [c for c in _descendants(proc.pid) if "--serve-web" in c]
+        servers = [c for c in children_of(proc.pid).values() if "--serve-web" in c]
         assert servers and not any(str(rrd) in c for c in servers), servers
     finally:
         proc.send_signal(signal.SIGINT)

@@ -184,7 +184,6 @@ def guarded(fn):
     return wrapper
 
 
-
 def log_at(logger, level: str, text: str) -> None:
     """Log ``text`` at ``level`` ('info', 'warning' or 'error') from one call site per severity:
     rclpy keys a logger's context by its caller's line and raises ValueError when one line
@@ -195,6 +194,7 @@ def log_at(logger, level: str, text: str) -> None:
         logger.warning(text)
     else:
         logger.info(text)
+
 
 class TwinNode(Node):
     """A participant of a twin: status handshake, diagnostics, wall timers, clean finish."""
